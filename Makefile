@@ -1,0 +1,42 @@
+# pedopt: every target builds its own virtual environment first, so a fresh
+# clone needs nothing but python3 (>= 3.11).
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+RUNARGS ?=
+
+.PHONY: venv test lint format optimise-leg optimise-thigh bench clean
+
+venv: $(STAMP)
+
+# Reinstall when the package metadata changes (stale environment).
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/ruff check pedopt tests corridors
+	$(BIN)/ruff format --check pedopt tests corridors
+	$(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check pedopt tests corridors
+
+format: $(STAMP)
+	$(BIN)/ruff format pedopt tests corridors
+	$(BIN)/ruff check --fix pedopt tests corridors
+
+optimise-leg: $(STAMP)
+	$(BIN)/pedopt optimise leg $(RUNARGS)
+
+optimise-thigh: $(STAMP)
+	$(BIN)/pedopt optimise thigh $(RUNARGS)
+
+bench: $(STAMP)
+	$(BIN)/pedopt bench
+
+clean:
+	rm -rf $(VENV) build *.egg-info

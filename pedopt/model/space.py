@@ -1,0 +1,224 @@
+"""Decision variables of a segment: names, bounds, and decoding into characteristics.
+
+Restraint loading points are encoded as positive increments over the previous
+point (``prox_angle_2`` is the angle of point 2 minus that of point 1), so every
+vector inside the bounds decodes to a monotone characteristic through the
+origin and below the fixed last point. The skin's free first point is encoded
+directly; its bounds lie below the fixed second (bottoming-out) point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from pedopt.model.segment import SegmentModel
+
+
+@dataclass(frozen=True)
+class Characteristics:
+    """Decoded characteristics of N designs (leading batch axis).
+
+    Tables exclude the origin, which every characteristic passes through, and
+    include the fixed last point(s).
+    """
+
+    restraint_angle: np.ndarray  # (N, 3, K) rad
+    restraint_moment: np.ndarray  # (N, 3, K) Nm
+    damping: np.ndarray  # (N, 3) Nms
+    skin_penetration: np.ndarray  # (N, 3) m
+    skin_stress: np.ndarray  # (N, 3) Pa
+
+    @property
+    def n_designs(self) -> int:
+        return self.damping.shape[0]
+
+    def take(self, index: Sequence[int] | np.ndarray) -> Characteristics:
+        """The characteristics of a subset of designs."""
+        idx = np.asarray(index)
+        return Characteristics(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+
+
+class ParameterSpace:
+    """The named, bounded decision variables of one segment (leg 29, thigh 23)."""
+
+    def __init__(self, model: SegmentModel, bottoming_out_m: float) -> None:
+        self.model = model
+        self.segment = model.segment
+        self.restraints = model.restraint_names
+        self.n_points = model.n_restraint_points
+        self.n_free = self.n_points - 1
+        self.bottoming_out_m = float(bottoming_out_m)
+        b = model.bounds
+        where = f"{model.source_path}: bounds"
+        angle_b = np.asarray(b["angle_increment_rad"], dtype=float)
+        moment_b = np.asarray(b["moment_increment_Nm"], dtype=float)
+        for key, arr in (("angle_increment_rad", angle_b), ("moment_increment_Nm", moment_b)):
+            if arr.shape != (self.n_free, 2):
+                raise ValueError(f"{where}.{key}: expected {self.n_free} [low, high] pairs")
+            if np.any(arr[:, 0] <= 0):
+                raise ValueError(f"{where}.{key}: lower bounds must be > 0 (strictly monotone)")
+        last_angle, last_moment = model.restraint_last_point
+        if angle_b[:, 1].sum() >= last_angle:
+            raise ValueError(
+                f"{where}.angle_increment_rad: upper bounds sum to "
+                f"{angle_b[:, 1].sum():.4g} rad, must stay below the fixed last "
+                f"point {last_angle} rad"
+            )
+        if moment_b[:, 1].sum() >= last_moment:
+            raise ValueError(
+                f"{where}.moment_increment_Nm: upper bounds sum to "
+                f"{moment_b[:, 1].sum():.4g} Nm, must stay below the fixed last "
+                f"point {last_moment} Nm"
+            )
+        pen_b = np.asarray(b["skin_penetration_1_m"], dtype=float)
+        stress_b = np.asarray(b["skin_stress_1_Pa"], dtype=float)
+        if not 0 < pen_b[1] < self.bottoming_out_m:
+            raise ValueError(
+                f"{where}.skin_penetration_1_m: upper bound {pen_b[1]} m must lie "
+                f"below the bottoming-out penetration {self.bottoming_out_m} m"
+            )
+        if not 0 < stress_b[1] < model.skin_bottoming_stress_Pa:
+            raise ValueError(
+                f"{where}.skin_stress_1_Pa: upper bound {stress_b[1]} Pa must lie "
+                f"below the bottoming-out stress {model.skin_bottoming_stress_Pa} Pa"
+            )
+
+        names: list[str] = []
+        lower: list[float] = []
+        upper: list[float] = []
+        for r in self.restraints:
+            for k in range(self.n_free):
+                names.append(f"{r}_angle_{k + 1}")
+                lower.append(angle_b[k, 0])
+                upper.append(angle_b[k, 1])
+            for k in range(self.n_free):
+                names.append(f"{r}_moment_{k + 1}")
+                lower.append(moment_b[k, 0])
+                upper.append(moment_b[k, 1])
+            names.append(f"{r}_damping")
+            lower.append(b["damping_Nms"][0])
+            upper.append(b["damping_Nms"][1])
+        names += ["skin_penetration_1", "skin_stress_1"]
+        lower += [pen_b[0], stress_b[0]]
+        upper += [pen_b[1], stress_b[1]]
+        self.names: list[str] = names
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        bad = np.flatnonzero(~(self.lower < self.upper) | (self.lower < 0))
+        if bad.size:
+            i = bad[0]
+            raise ValueError(
+                f"{where}: bounds of {names[i]} are [{self.lower[i]}, "
+                f"{self.upper[i]}]; expected 0 <= lower < upper"
+            )
+
+    @property
+    def n_var(self) -> int:
+        return len(self.names)
+
+    def units(self, name: str) -> str:
+        """Unit of a variable, for tables and plots."""
+        if "_angle_" in name:
+            return "rad"
+        if "_moment_" in name:
+            return "Nm"
+        if name.endswith("_damping"):
+            return "Nms"
+        return "m" if name == "skin_penetration_1" else "Pa"
+
+    def check(self, X: np.ndarray, *, check_bounds: bool = True) -> np.ndarray:
+        """Return ``X`` as a float (N, n_var) array, or raise naming the bad row and column."""
+        X = np.asarray(X, dtype=float)
+        if X.ndim == 1:
+            X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != self.n_var:
+            raise ValueError(
+                f"design array has shape {X.shape}; expected (N, {self.n_var}) "
+                f"for the {self.segment} ({self.n_var} variables)"
+            )
+        bad = ~np.isfinite(X)
+        if check_bounds:
+            tol = 1e-12 * np.maximum(np.abs(self.upper), 1.0)
+            bad |= (self.lower - tol > X) | (tol + self.upper < X)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise ValueError(
+                f"design {row}, variable {self.names[col]} = {X[row, col]!r}; "
+                f"expected a finite value in [{self.lower[col]}, {self.upper[col]}] "
+                f"{self.units(self.names[col])}"
+            )
+        return X
+
+    def decode(self, X: np.ndarray, *, check_bounds: bool = True) -> Characteristics:
+        """Decode designs (N, n_var) into piecewise-linear characteristics."""
+        X = self.check(X, check_bounds=check_bounds)
+        n = X.shape[0]
+        per = 2 * self.n_free + 1
+        block = X[:, : 3 * per].reshape(n, 3, per)
+        last_angle, last_moment = self.model.restraint_last_point
+        angle = np.empty((n, 3, self.n_points))
+        moment = np.empty((n, 3, self.n_points))
+        angle[:, :, :-1] = np.cumsum(block[:, :, : self.n_free], axis=2)
+        moment[:, :, :-1] = np.cumsum(block[:, :, self.n_free : 2 * self.n_free], axis=2)
+        angle[:, :, -1] = last_angle
+        moment[:, :, -1] = last_moment
+        skin_last = self.model.skin_last_point
+        pen = np.column_stack(
+            [X[:, -2], np.full(n, self.bottoming_out_m), np.full(n, skin_last[0])]
+        )
+        stress = np.column_stack(
+            [X[:, -1], np.full(n, self.model.skin_bottoming_stress_Pa), np.full(n, skin_last[1])]
+        )
+        return Characteristics(angle, moment, block[:, :, -1].copy(), pen, stress)
+
+    def encode(self, chars: Characteristics) -> np.ndarray:
+        """Inverse of :meth:`decode` (exact to rounding of the increments)."""
+        n = chars.n_designs
+        inc_a = np.diff(chars.restraint_angle[:, :, :-1], axis=2, prepend=0.0)
+        inc_m = np.diff(chars.restraint_moment[:, :, :-1], axis=2, prepend=0.0)
+        block = np.concatenate([inc_a, inc_m, chars.damping[:, :, None]], axis=2)
+        return np.column_stack(
+            [block.reshape(n, -1), chars.skin_penetration[:, 0], chars.skin_stress[:, 0]]
+        )
+
+    def to_frame(self, X: np.ndarray) -> pd.DataFrame:
+        """Designs as a DataFrame with the variable names as columns."""
+        return pd.DataFrame(self.check(X, check_bounds=False), columns=self.names)
+
+    def from_frame(self, frame: pd.DataFrame, *, check_bounds: bool = True) -> np.ndarray:
+        """Designs from a DataFrame holding every variable column (extra columns ignored)."""
+        missing = [c for c in self.names if c not in frame.columns]
+        if missing:
+            raise ValueError(
+                f"design table lacks {len(missing)} {self.segment} variable "
+                f"column(s): {', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}"
+            )
+        try:
+            X = frame[self.names].to_numpy(dtype=float)
+        except ValueError as exc:
+            raise ValueError(f"design table has a non-numeric variable value: {exc}") from exc
+        return self.check(X, check_bounds=check_bounds)
+
+    def table4(self) -> np.ndarray:
+        """The paper's Table 4 design, completed by the documented defaults in the config."""
+        t = self.model.table4
+        angle = np.stack([np.asarray(t[f"{r}_angles_rad"], float) for r in self.restraints])
+        moment = np.stack([np.asarray(t[f"{r}_moments_Nm"], float) for r in self.restraints])
+        damping = np.asarray([t[f"{r}_damping_Nms"] for r in self.restraints], float)
+        last = self.model.restraint_last_point
+        chars = Characteristics(
+            np.concatenate([angle, np.full((3, 1), last[0])], axis=1)[None],
+            np.concatenate([moment, np.full((3, 1), last[1])], axis=1)[None],
+            damping[None],
+            np.asarray([[t["skin_point_1"][0], self.bottoming_out_m, 0.0]]),
+            np.asarray([[t["skin_point_1"][1], 0.0, 0.0]]),
+        )
+        return self.check(self.encode(chars))
+
+    def midpoint(self) -> np.ndarray:
+        """The centre of the box (a neutral starting design)."""
+        return 0.5 * (self.lower + self.upper)[None, :]

@@ -1,0 +1,1 @@
+"""The test rig and the batched bending simulator."""

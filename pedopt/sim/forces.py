@@ -1,0 +1,114 @@
+"""The force laws of the bending simulation, in one place.
+
+Every function is elementwise and uses only arithmetic and numpy ufuncs, so
+the same source serves the vectorised numpy path (arrays with a leading batch
+axis) and the compiled kernel (numba compiles them on scalars where it calls
+them; ``register_jitable`` leaves them ordinary Python functions otherwise).
+Characteristic tables are indexed on their first axis (``xs[k]``): a (K,)
+vector in the kernel, a (K, N, ...) array in the numpy path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # plain Python functions that numba may also compile where the kernel calls them
+    from numba.extending import register_jitable as _jitable
+except ImportError:  # pragma: no cover
+
+    def _jitable(func):
+        return func
+
+
+@_jitable
+def pwl(x, xs, ys, n):
+    """Piecewise-linear function through (0, 0) and (xs[k], ys[k]) for x >= 0.
+
+    Written as a sum of clipped ramps, which needs no search and no branches;
+    beyond the last point the last slope continues (as MADYMO extrapolates).
+    """
+    acc = 0.0 * x
+    x0 = 0.0
+    y0 = 0.0
+    slope = 0.0 * x
+    for k in range(n):
+        slope = (ys[k] - y0) / (xs[k] - x0)
+        acc = acc + slope * np.minimum(np.maximum(x - x0, 0.0), xs[k] - x0)
+        x0 = xs[k]
+        y0 = ys[k]
+    return acc + slope * np.maximum(x - x0, 0.0)
+
+
+@_jitable
+def pwl_energy(x, xs, ys, n):
+    """Integral of :func:`pwl` from 0 to x >= 0 (stored elastic energy)."""
+    acc = 0.0 * x
+    x0 = 0.0
+    y0 = 0.0
+    slope = 0.0 * x
+    for k in range(n):
+        dx = xs[k] - x0
+        slope = (ys[k] - y0) / dx
+        c = np.minimum(np.maximum(x - x0, 0.0), dx)
+        acc = acc + slope * (0.5 * c * c + dx * np.maximum(x - xs[k], 0.0))
+        x0 = xs[k]
+        y0 = ys[k]
+    e = np.maximum(x - x0, 0.0)
+    return acc + 0.5 * slope * e * e
+
+
+@_jitable
+def pwl_odd(x, xs, ys, n):
+    """Loading function mirrored through the origin for negative arguments."""
+    return np.sign(x) * pwl(np.abs(x), xs, ys, n)
+
+
+@_jitable
+def pwl_odd_energy(x, xs, ys, n):
+    """Elastic energy of :func:`pwl_odd` at x."""
+    return pwl_energy(np.abs(x), xs, ys, n)
+
+
+@_jitable
+def damping_torque(rate, c, rate_limit, exponent):
+    """Restraint damping torque.
+
+    Linear ``c * rate`` up to ``|rate| = rate_limit``; above it the paper's
+    full-scale law, ``c * rate_limit * (|rate| / rate_limit) ** exponent``, which
+    is continuous at the knee and limits rate sensitivity (Carter and Hayes bone
+    strength ~ strain rate ** 0.06). ``rate_limit = inf`` gives the pure linear
+    damping used in the bending simulations.
+    """
+    r = np.abs(rate)
+    return (
+        np.sign(rate) * c * np.minimum(r, rate_limit) * np.maximum(r / rate_limit, 1.0) ** exponent
+    )
+
+
+@_jitable
+def restraint_torque(phi, phi_rate, xs, ys, n, c, rate_limit, exponent):
+    """Cardan restraint torque ``f_el(phi) + f_damp(phi_rate)`` (elastic, damping)."""
+    return pwl_odd(phi, xs, ys, n), damping_torque(phi_rate, c, rate_limit, exponent)
+
+
+@_jitable
+def facet_pressure_force(penetration, xs, ys, n, area):
+    """Normal force of one penetrated skin facet: stress(penetration) x facet area."""
+    return pwl(np.maximum(penetration, 0.0), xs, ys, n) * area
+
+
+@_jitable
+def plate_normal_force(penetration, rate, stiffness, damping):
+    """Unilateral roller-plate contact: a stiff spring-damper that can only push."""
+    return (penetration > 0.0) * np.maximum(stiffness * penetration + damping * rate, 0.0)
+
+
+@_jitable
+def plate_friction_force(slide_velocity, normal_force, mu, v_reg):
+    """Regularised Coulomb friction opposing the roller's sliding on its plate."""
+    return (
+        -mu
+        * normal_force
+        * slide_velocity
+        / np.sqrt(slide_velocity * slide_velocity + v_reg * v_reg)
+    )

@@ -1,0 +1,588 @@
+"""Compiled engine: the equations of :mod:`pedopt.sim.simulate`, one design per loop.
+
+numba compiles the force laws of :mod:`pedopt.sim.forces` from the same source
+the numpy path uses; only the kinematics are unrolled by hand here. Designs run
+in parallel threads (``prange``) and never share state, so a diverging design
+cannot touch its neighbours. Tests hold this engine to the numpy reference
+within 1e-9 relative.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # numba is a core dependency; the numpy engine still works without it
+    import numba
+except ImportError:  # pragma: no cover - exercised only on broken installs
+    numba = None
+
+from pedopt.sim import forces
+from pedopt.sim.simulate import DIVERGED, MOMENT_SUPPORTS, STOPPED, Problem, SimulationResult
+
+
+def available() -> bool:
+    """True when the compiled engine can be used."""
+    return numba is not None
+
+
+if numba is not None:
+    _jit = numba.njit(cache=True, fastmath=False)
+    _pwl_energy = forces.pwl_energy
+    _pwl_odd = forces.pwl_odd
+    _pwl_odd_energy = forces.pwl_odd_energy
+    _damping_torque = forces.damping_torque
+    _facet_force = forces.facet_pressure_force
+    _plate_normal = forces.plate_normal_force
+    _plate_friction = forces.plate_friction_force
+
+    @_jit
+    def _solve6(a, b, x):
+        """Solve the SPD 6x6 system a x = b by Cholesky (a is overwritten)."""
+        n = 6
+        for j in range(n):
+            s = a[j, j]
+            for k in range(j):
+                s -= a[j, k] * a[j, k]
+            d = math.sqrt(s) if s > 0.0 else math.nan
+            a[j, j] = d
+            for i in range(j + 1, n):
+                s = a[i, j]
+                for k in range(j):
+                    s -= a[i, k] * a[j, k]
+                a[i, j] = s / d
+        for i in range(n):
+            s = b[i]
+            for k in range(i):
+                s -= a[i, k] * x[k]
+            x[i] = s / a[i, i]
+        for i in range(n - 1, -1, -1):
+            s = x[i]
+            for k in range(i + 1, n):
+                s -= a[k, i] * x[k]
+            x[i] = s / a[i, i]
+
+    @_jit
+    def _evaluate(q, v, ram_w, c_):
+        """Accelerations and measurements at (q, v); mirrors ``_forces_numpy``."""
+        (
+            m,
+            inertia,
+            cg_local,
+            link2,
+            link3,
+            facet_local,
+            facet_body,
+            roller_local,
+            ram_u,
+            radius,
+            area,
+            roller_radius,
+            plate_w,
+            k_plate,
+            c_plate,
+            mu,
+            v_reg,
+            gravity,
+            rx,
+            ry,
+            K,
+            damp,
+            rate_limit,
+            rate_exp,
+            sx,
+            sy,
+            out,
+            mm,
+            gen,
+            acc,
+            arms,
+            rcg,
+            parent,
+            parent_vel,
+            bf,
+            bt,
+        ) = c_
+        th = q[2:6]
+        thd = v[2:6]
+        cs = np.cos(th)
+        sn = np.sin(th)
+        a2u = cs[1] * link2[0] - sn[1] * link2[1]
+        a2w = sn[1] * link2[0] + cs[1] * link2[1]
+        a3u = cs[2] * link3[0] - sn[2] * link3[1]
+        a3w = sn[2] * link3[0] + cs[2] * link3[1]
+        parent[0, 0] = parent[1, 0] = q[0]
+        parent[0, 1] = parent[1, 1] = q[1]
+        parent[2, 0] = q[0] + a2u
+        parent[2, 1] = q[1] + a2w
+        parent[3, 0] = parent[2, 0] + a3u
+        parent[3, 1] = parent[2, 1] + a3w
+        parent_vel[0, 0] = parent_vel[1, 0] = v[0]
+        parent_vel[0, 1] = parent_vel[1, 1] = v[1]
+        parent_vel[2, 0] = v[0] - thd[1] * a2w
+        parent_vel[2, 1] = v[1] + thd[1] * a2u
+        parent_vel[3, 0] = parent_vel[2, 0] - thd[2] * a3w
+        parent_vel[3, 1] = parent_vel[2, 1] + thd[2] * a3u
+        arms[:, :, :] = 0.0
+        for b in range(4):
+            rcg[b, 0] = cs[b] * cg_local[b, 0] - sn[b] * cg_local[b, 1]
+            rcg[b, 1] = sn[b] * cg_local[b, 0] + cs[b] * cg_local[b, 1]
+            arms[b, b, 0] = rcg[b, 0]
+            arms[b, b, 1] = rcg[b, 1]
+        for b in (2, 3):
+            arms[b, 1, 0] = a2u
+            arms[b, 1, 1] = a2w
+        arms[3, 2, 0] = a3u
+        arms[3, 2, 1] = a3w
+
+        mm[:, :] = 0.0
+        mtot = 0.0
+        for b in range(4):
+            mtot += m[b]
+        mm[0, 0] = mtot
+        mm[1, 1] = mtot
+        for j in range(4):
+            cu = 0.0
+            cw = 0.0
+            for b in range(4):
+                cu += m[b] * -arms[b, j, 1]
+                cw += m[b] * arms[b, j, 0]
+            mm[0, 2 + j] = mm[2 + j, 0] = cu
+            mm[1, 2 + j] = mm[2 + j, 1] = cw
+            for k in range(j, 4):
+                s = 0.0
+                for b in range(4):
+                    s += m[b] * (arms[b, j, 0] * arms[b, k, 0] + arms[b, j, 1] * arms[b, k, 1])
+                if j == k:
+                    s += inertia[j]
+                mm[2 + j, 2 + k] = mm[2 + k, 2 + j] = s
+
+        bf[:, :] = 0.0
+        bt[:] = 0.0
+        for b in range(4):
+            cu = 0.0
+            cw = 0.0
+            for j in range(4):
+                cu -= thd[j] * thd[j] * arms[b, j, 0]
+                cw -= thd[j] * thd[j] * arms[b, j, 1]
+            # centrifugal (velocity-product) inertial force, plus gravity
+            fu = -m[b] * cu
+            fw = -m[b] * cw + m[b] * gravity
+            bf[b, 0] += fu
+            bf[b, 1] += fw
+            bt[b] += rcg[b, 0] * fw - rcg[b, 1] * fu
+
+        ram_force = 0.0
+        skin_energy = 0.0
+        max_pen = -math.inf
+        for f in range(facet_local.shape[0]):
+            b = facet_body[f]
+            ru = cs[b] * facet_local[f, 0] - sn[b] * facet_local[f, 1]
+            rw = sn[b] * facet_local[f, 0] + cs[b] * facet_local[f, 1]
+            du = parent[b, 0] + ru - ram_u
+            dw = parent[b, 1] + rw - ram_w
+            dist = math.sqrt(du * du + dw * dw)
+            pen = radius - dist
+            if pen > max_pen:
+                max_pen = pen
+            if pen > 0.0:
+                mag = _facet_force(pen, sx, sy, 3, area)
+                fu = mag / dist * du
+                fw = mag / dist * dw
+                bf[b, 0] += fu
+                bf[b, 1] += fw
+                bt[b] += ru * fw - rw * fu
+                ram_force += fw
+                skin_energy += area * _pwl_energy(pen, sx, sy, 3)
+
+        for i in range(2):
+            b = 0 if i == 0 else 3
+            ru = cs[b] * roller_local[i, 0] - sn[b] * roller_local[i, 1]
+            rw = sn[b] * roller_local[i, 0] + cs[b] * roller_local[i, 1]
+            cw_ = parent[b, 1] + rw
+            vu = parent_vel[b, 0] - thd[b] * rw
+            vw = parent_vel[b, 1] + thd[b] * ru
+            ppen = cw_ + roller_radius - plate_w[i]
+            fn = _plate_normal(ppen, vw, k_plate, c_plate)
+            ft = _plate_friction(vu, fn, mu, v_reg)
+            bf[b, 0] += ft
+            bf[b, 1] -= fn
+            bt[b] += ru * -fn - rw * ft
+            out[0 + i] = fn
+            out[2 + i] = abs(ram_u - (parent[b, 0] + ru))
+            out[4 + i] = ft
+            out[6 + i] = vu
+            out[8 + i] = ppen
+            out[10 + i] = vw
+
+        gen[0] = bf[0, 0] + bf[1, 0] + bf[2, 0] + bf[3, 0]
+        gen[1] = bf[0, 1] + bf[1, 1] + bf[2, 1] + bf[3, 1]
+        for b in range(4):
+            gen[2 + b] = bt[b]
+        gen[3] += a2u * (bf[2, 1] + bf[3, 1]) - a2w * (bf[2, 0] + bf[3, 0])
+        gen[4] += a3u * bf[3, 1] - a3w * bf[3, 0]
+        for k in range(3):
+            phi = q[3 + k] - q[2 + k]
+            phid = v[3 + k] - v[2 + k]
+            el = _pwl_odd(phi, rx[k], ry[k], K)
+            dm = _damping_torque(phid, damp[k], rate_limit[k], rate_exp)
+            out[12 + k] = phi
+            out[15 + k] = phid
+            out[18 + k] = el
+            out[21 + k] = dm
+            gen[2 + k] += el + dm
+            gen[3 + k] -= el + dm
+        out[24] = ram_force
+        out[25] = skin_energy
+        out[26] = max_pen
+        wsum = 0.0
+        for b in range(4):
+            wsum += m[b] * (parent[b, 1] + rcg[b, 1])
+        out[27] = wsum
+        _solve6(mm, gen, acc)
+
+    @numba.njit(cache=True, parallel=True)
+    def _run(
+        q0,
+        ram_w0,
+        rxs,
+        rys,
+        damping,
+        rate_limits,
+        sxs,
+        sys_,
+        stops,
+        m,
+        inertia,
+        cg_local,
+        link2,
+        link3,
+        facet_local,
+        facet_body,
+        roller_local,
+        consts,
+        n_steps,
+        every,
+        support,
+        rate_exp,
+        ramp,
+        speed,
+        max_angle,
+        max_rate,
+        tare,
+        r_defl,
+        r_force,
+        r_reac,
+        r_arm,
+        r_mom,
+        r_ang,
+        r_el,
+        r_dmp,
+        r_en,
+        status,
+        stop_out,
+    ):
+        n = q0.shape[0]
+        (
+            ram_u,
+            radius,
+            area,
+            roller_radius,
+            plate_w0,
+            plate_w1,
+            k_plate,
+            c_plate,
+            mu,
+            v_reg,
+            gravity,
+            dt,
+        ) = consts
+        plate_w = np.array([plate_w0, plate_w1])
+        K = rxs.shape[2]
+        for i in numba.prange(n):
+            q = q0[i].copy()
+            v = np.zeros(6)
+            qn = np.zeros(6)
+            vn = np.zeros(6)
+            out = np.zeros(28)
+            mm = np.zeros((6, 6))
+            gen = np.zeros(6)
+            acc = np.zeros(6)
+            arms = np.zeros((4, 4, 2))
+            rcg = np.zeros((4, 2))
+            parent = np.zeros((4, 2))
+            parent_vel = np.zeros((4, 2))
+            c_ = (
+                m,
+                inertia,
+                cg_local,
+                link2,
+                link3,
+                facet_local,
+                facet_body,
+                roller_local,
+                ram_u,
+                radius,
+                area,
+                roller_radius,
+                plate_w,
+                k_plate,
+                c_plate,
+                mu,
+                v_reg,
+                gravity,
+                rxs[i],
+                rys[i],
+                K,
+                damping[i],
+                rate_limits[i],
+                rate_exp,
+                sxs[i],
+                sys_[i],
+                out,
+                mm,
+                gen,
+                acc,
+                arms,
+                rcg,
+                parent,
+                parent_vel,
+                np.zeros((4, 2)),
+                np.zeros(4),
+            )
+            e_ram = 0.0
+            e_damp = 0.0
+            e_fric = 0.0
+            e_plate = 0.0
+            e0 = np.zeros(4)
+            wsum0 = 0.0
+            tare0 = 0.0
+            tare1 = 0.0
+            prev_m = -math.inf
+            prev_tot = np.zeros(3)
+            prev_el = np.zeros(3)
+            active = True
+            for step in range(n_steps + 1):
+                t = step * dt
+                if ramp > 0.0:
+                    travel = 0.5 * speed * t * t / ramp if t < ramp else speed * (t - 0.5 * ramp)
+                    vram = speed * min(t / ramp, 1.0)
+                else:
+                    travel = speed * t
+                    vram = speed
+                _evaluate(q, v, ram_w0[i] + travel, c_)
+                if step == 0 and tare:
+                    tare0 = out[0]
+                    tare1 = out[1]
+                r0 = out[0] - tare0
+                r1 = out[1] - tare1
+                if support == 0:
+                    mom = r0 * out[2]
+                elif support == 1:
+                    mom = r1 * out[3]
+                else:
+                    mom = 0.5 * (r0 * out[2] + r1 * out[3])
+                restraint_e = 0.0
+                for k in range(3):
+                    restraint_e += _pwl_odd_energy(out[12 + k], rxs[i, k], rys[i, k], K)
+                plate_e = 0.0
+                for j in range(2):
+                    pp = max(out[8 + j], 0.0)
+                    plate_e += 0.5 * k_plate * pp * pp
+                kin = _kinetic(q, v, m, inertia, cg_local, link2, link3)
+                if step == 0:
+                    e0[0] = restraint_e
+                    e0[1] = out[25]
+                    e0[2] = plate_e
+                    e0[3] = kin
+                    wsum0 = out[27]
+                crossing = active and mom >= stops[i] and step > 0
+                if crossing:
+                    frac = (stops[i] - prev_m) / (mom - prev_m)
+                    if not math.isfinite(frac):
+                        frac = 1.0
+                    frac = min(max(frac, 0.0), 1.0)
+                    ts = t - (1.0 - frac) * dt
+                    stop_out[i, 0] = ts
+                    if ramp > 0.0:
+                        stop_out[i, 1] = (
+                            0.5 * speed * ts * ts / ramp if ts < ramp else speed * (ts - 0.5 * ramp)
+                        )
+                    else:
+                        stop_out[i, 1] = speed * ts
+                    stop_out[i, 2] = stops[i]
+                    for k in range(3):
+                        tot = out[18 + k] + out[21 + k]
+                        stop_out[i, 3 + k] = prev_tot[k] + frac * (tot - prev_tot[k])
+                        stop_out[i, 6 + k] = prev_el[k] + frac * (out[18 + k] - prev_el[k])
+                    status[i] = STOPPED
+                prev_m = mom
+                for k in range(3):
+                    prev_tot[k] = out[18 + k] + out[21 + k]
+                    prev_el[k] = out[18 + k]
+                if step % every == 0 and (active or crossing):
+                    s = step // every
+                    r_defl[i, s] = travel
+                    r_force[i, s] = out[24]
+                    r_reac[i, s, 0] = r0
+                    r_reac[i, s, 1] = r1
+                    r_arm[i, s, 0] = out[2]
+                    r_arm[i, s, 1] = out[3]
+                    r_mom[i, s] = mom
+                    for k in range(3):
+                        r_ang[i, s, k] = out[12 + k]
+                        r_el[i, s, k] = out[18 + k]
+                        r_dmp[i, s, k] = out[21 + k]
+                    r_en[i, s, 0] = e_ram
+                    r_en[i, s, 1] = gravity * (out[27] - wsum0)
+                    r_en[i, s, 2] = restraint_e - e0[0]
+                    r_en[i, s, 3] = out[25] - e0[1]
+                    r_en[i, s, 4] = plate_e - e0[2]
+                    r_en[i, s, 5] = kin - e0[3]
+                    r_en[i, s, 6] = e_damp
+                    r_en[i, s, 7] = e_fric
+                    r_en[i, s, 8] = e_plate
+                if crossing:
+                    active = False
+                if step == n_steps or not active:
+                    break
+                for j in range(6):
+                    vn[j] = v[j] + dt * acc[j]
+                    qn[j] = q[j] + dt * vn[j]
+                slide0, rate0, slide1, rate1 = _roller_velocity(
+                    qn, vn, cg_local, link2, link3, roller_local
+                )
+                e_ram += out[24] * vram * dt
+                for k in range(3):
+                    e_damp += out[21 + k] * (vn[3 + k] - vn[2 + k]) * dt
+                e_fric -= (out[4] * slide0 + out[5] * slide1) * dt
+                e_plate += (
+                    (out[0] - k_plate * max(out[8], 0.0)) * rate0
+                    + (out[1] - k_plate * max(out[9], 0.0)) * rate1
+                ) * dt
+                bad = out[26] >= radius
+                for j in range(6):
+                    if not (math.isfinite(qn[j]) and math.isfinite(vn[j])):
+                        bad = True
+                for k in range(3):
+                    if abs(qn[3 + k] - qn[2 + k]) >= max_angle:
+                        bad = True
+                for j in range(2, 6):
+                    if abs(vn[j]) >= max_rate:
+                        bad = True
+                if bad:
+                    status[i] = DIVERGED
+                    break
+                for j in range(6):
+                    q[j] = qn[j]
+                    v[j] = vn[j]
+
+    @_jit
+    def _kinetic(q, v, m, inertia, cg_local, link2, link3):
+        """Kinetic energy from the CG velocities (equals v' M v / 2)."""
+        th = q[2:6]
+        thd = v[2:6]
+        cs = np.cos(th)
+        sn = np.sin(th)
+        a2u = cs[1] * link2[0] - sn[1] * link2[1]
+        a2w = sn[1] * link2[0] + cs[1] * link2[1]
+        a3u = cs[2] * link3[0] - sn[2] * link3[1]
+        a3w = sn[2] * link3[0] + cs[2] * link3[1]
+        pvu = np.array([v[0], v[0], v[0] - thd[1] * a2w, v[0] - thd[1] * a2w - thd[2] * a3w])
+        pvw = np.array([v[1], v[1], v[1] + thd[1] * a2u, v[1] + thd[1] * a2u + thd[2] * a3u])
+        e = 0.0
+        for b in range(4):
+            ru = cs[b] * cg_local[b, 0] - sn[b] * cg_local[b, 1]
+            rw = sn[b] * cg_local[b, 0] + cs[b] * cg_local[b, 1]
+            vu = pvu[b] - thd[b] * rw
+            vw = pvw[b] + thd[b] * ru
+            e += 0.5 * m[b] * (vu * vu + vw * vw) + 0.5 * inertia[b] * thd[b] * thd[b]
+        return e
+
+    @_jit
+    def _roller_velocity(q, v, cg_local, link2, link3, roller_local):
+        th = q[2:6]
+        thd = v[2:6]
+        cs = np.cos(th)
+        sn = np.sin(th)
+        a2u = cs[1] * link2[0] - sn[1] * link2[1]
+        a2w = sn[1] * link2[0] + cs[1] * link2[1]
+        a3u = cs[2] * link3[0] - sn[2] * link3[1]
+        a3w = sn[2] * link3[0] + cs[2] * link3[1]
+        r0u = cs[0] * roller_local[0, 0] - sn[0] * roller_local[0, 1]
+        r0w = sn[0] * roller_local[0, 0] + cs[0] * roller_local[0, 1]
+        r1u = cs[3] * roller_local[1, 0] - sn[3] * roller_local[1, 1]
+        r1w = sn[3] * roller_local[1, 0] + cs[3] * roller_local[1, 1]
+        slide0 = v[0] - thd[0] * r0w
+        rate0 = v[1] + thd[0] * r0u
+        slide1 = v[0] - thd[1] * a2w - thd[2] * a3w - thd[3] * r1w
+        rate1 = v[1] + thd[1] * a2u + thd[2] * a3u + thd[3] * r1u
+        return slide0, rate0, slide1, rate1
+
+
+def run(p: Problem, res: SimulationResult) -> SimulationResult:
+    """Run the compiled engine on a prepared problem, filling ``res`` in place."""
+    rig = p.rig
+    o = p.options
+    stop_out = np.full((p.q0.shape[0], 9), np.nan)
+    consts = (
+        float(rig.ram_u),
+        float(rig.ram_radius),
+        float(rig.facet_area),
+        float(rig.roller_radius),
+        float(rig.plate_w[0]),
+        float(rig.plate_w[1]),
+        float(rig.plate_stiffness),
+        float(rig.plate_damping),
+        float(rig.friction),
+        float(rig.friction_velocity),
+        float(p.gravity),
+        float(o.dt),
+    )
+    _run(
+        np.ascontiguousarray(p.q0),
+        np.ascontiguousarray(p.ram_w0),
+        p.r_xs,
+        p.r_ys,
+        p.damping,
+        p.rate_limit,
+        p.s_xs,
+        p.s_ys,
+        p.stop_moment,
+        rig.body_mass,
+        rig.body_inertia,
+        np.ascontiguousarray(p.cg_local),
+        p.link2,
+        p.link3,
+        np.ascontiguousarray(p.facet_local),
+        rig.facet_body,
+        np.ascontiguousarray(p.roller_local),
+        consts,
+        p.n_steps,
+        p.record_every,
+        MOMENT_SUPPORTS[o.moment_support],
+        float(o.rate_exponent),
+        float(o.ram_ramp_time),
+        float(p.ram_speed),
+        float(o.max_angle),
+        float(o.max_rate),
+        bool(o.tare_load_cells),
+        res.deflection,
+        res.ram_force,
+        res.reaction,
+        res.arm,
+        res.moment,
+        res.angle,
+        res.elastic,
+        res.damping,
+        res.energy,
+        res.status,
+        stop_out,
+    )
+    res.stop["time"] = stop_out[:, 0]
+    res.stop["deflection"] = stop_out[:, 1]
+    res.stop["moment"] = stop_out[:, 2]
+    res.stop["restraint_total"] = stop_out[:, 3:6]
+    res.stop["restraint_elastic"] = stop_out[:, 6:9]
+    return res

@@ -1,0 +1,577 @@
+"""Tests of pedopt.corridors: format rules, import, reconstruction, CLI and plots."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import shutil
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import tomli_w
+
+from pedopt import cli
+from pedopt import corridors as pc
+
+REPO = Path(__file__).resolve().parent.parent
+SHIPPED = REPO / "corridors"
+
+GOOD_ROWS = [
+    ("0", "0", "0", "0"),
+    ("1", "10", "8", "12"),
+    ("2", "25", "20", "30"),
+    ("3", "50", "40", "60"),
+]
+
+
+def sidecar(name: str = "leg_mid_span", **overrides: Any) -> dict[str, Any]:
+    segment, location = pc.KNOWN_CONFIGURATIONS[name]
+    data: dict[str, Any] = {
+        "configuration": name,
+        "segment": segment,
+        "location": location,
+        "ram_speed_m_s": 1.5,
+        "ram_position": pc.RAM_POSITION[location],
+        "failure_moment_Nm": 50.0,
+        "risk50_moment_Nm": 45.0,
+        "bottoming_out_mm": 1.0,
+        "citation": "test data",
+        "provenance": "synthetic",
+    }
+    data.update(overrides)
+    return {k: v for k, v in data.items() if v is not None}
+
+
+def write_pair(
+    directory: Path,
+    name: str = "leg_mid_span",
+    rows: list[tuple[str, ...]] | None = None,
+    header: str = "deflection_mm,mean_Nm,lower_Nm,upper_Nm",
+    meta: dict[str, Any] | None = None,
+) -> Path:
+    directory.mkdir(parents=True, exist_ok=True)
+    rows = GOOD_ROWS if rows is None else rows
+    text = header + "\n" + "".join(",".join(r) + "\n" for r in rows)
+    path = directory / f"{name}.csv"
+    path.write_text(text, encoding="utf-8")
+    (directory / f"{name}.toml").write_text(
+        tomli_w.dumps(sidecar(name) if meta is None else meta), encoding="utf-8"
+    )
+    return path
+
+
+def expect_error(path: Path, *parts: str) -> pc.CorridorError:
+    with pytest.raises(pc.CorridorError) as info:
+        pc.load_corridor(path)
+    msg = str(info.value)
+    for part in parts:
+        assert part in msg, f"{part!r} not in {msg!r}"
+    return info.value
+
+
+def load_build_script():
+    spec = importlib.util.spec_from_file_location(
+        "build_reconstructed", SHIPPED / "build_reconstructed.py"
+    )
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# ----------------------------------------------------------------- valid file, basics
+
+
+def test_valid_pair_loads_with_properties(tmp_path: Path) -> None:
+    c = pc.load_corridor(write_pair(tmp_path))
+    assert c.name == "leg_mid_span" and (c.segment, c.location) == ("leg", "mid_span")
+    np.testing.assert_allclose(c.deflection_mm, [0, 1, 2, 3])
+    np.testing.assert_allclose(c.deflection_m, [0, 0.001, 0.002, 0.003])
+    assert c.max_deflection_m == pytest.approx(0.003)
+    assert c.peak_mean_Nm == 50.0
+    assert c.provenance == "synthetic" and not c.is_reconstructed()
+    assert "SYNTHETIC" in c.provenance_label
+    assert c.source_path == tmp_path / "leg_mid_span.csv"
+    with pytest.raises(ValueError):
+        c.mean_Nm[0] = 1.0  # read-only arrays
+
+
+# ----------------------------------------------------------------- one test per rule
+
+
+def test_rule_missing_column(tmp_path: Path) -> None:
+    rows = [r[:2] + r[3:] for r in GOOD_ROWS]
+    path = write_pair(tmp_path, rows=rows, header="deflection_mm,mean_Nm,upper_Nm")
+    expect_error(path, "leg_mid_span.csv", "header", "column lower_Nm", "missing column")
+
+
+def test_rule_non_numeric(tmp_path: Path) -> None:
+    rows = list(GOOD_ROWS)
+    rows[2] = ("2", "abc", "20", "30")
+    path = write_pair(tmp_path, rows=rows)
+    expect_error(path, "leg_mid_span.csv", "row 3", "column mean_Nm", "'abc' is not a number")
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
+def test_rule_not_finite(tmp_path: Path, bad: str) -> None:
+    rows = list(GOOD_ROWS)
+    rows[1] = ("1", "10", "8", bad)
+    path = write_pair(tmp_path, rows=rows)
+    expect_error(path, "leg_mid_span.csv", "row 2", "column upper_Nm", "not finite")
+
+
+def test_rule_deflection_strictly_increasing(tmp_path: Path) -> None:
+    rows = list(GOOD_ROWS)
+    rows[3] = ("2", "50", "40", "60")
+    path = write_pair(tmp_path, rows=rows)
+    expect_error(
+        path, "leg_mid_span.csv", "row 4", "column deflection_mm", "expected strictly increasing"
+    )
+
+
+def test_rule_negative_deflection(tmp_path: Path) -> None:
+    rows = [("-0.5", "0", "0", "0"), *GOOD_ROWS[1:]]
+    path = write_pair(tmp_path, rows=rows)
+    expect_error(path, "leg_mid_span.csv", "row 1", "column deflection_mm", "negative deflection")
+
+
+def test_rule_lower_above_mean(tmp_path: Path) -> None:
+    rows = list(GOOD_ROWS)
+    rows[2] = ("2", "25", "26.5", "30")
+    path = write_pair(tmp_path, rows=rows)
+    err = expect_error(
+        path,
+        "leg_mid_span.csv, row 3, column lower_Nm",
+        "lower_Nm (26.5) > mean_Nm (25)",
+        "expected lower_Nm <= mean_Nm <= upper_Nm",
+    )
+    assert (err.row, err.column) == (3, "lower_Nm")
+
+
+def test_rule_mean_above_upper(tmp_path: Path) -> None:
+    rows = list(GOOD_ROWS)
+    rows[1] = ("1", "13", "8", "12")
+    path = write_pair(tmp_path, rows=rows)
+    expect_error(path, "leg_mid_span.csv, row 2, column upper_Nm", "mean_Nm (13) > upper_Nm (12)")
+
+
+def test_rule_too_few_rows(tmp_path: Path) -> None:
+    path = write_pair(tmp_path, rows=GOOD_ROWS[:2], meta=sidecar(bottoming_out_mm=0.5))
+    expect_error(path, "leg_mid_span.csv", "row 2", "column deflection_mm", "at least 3")
+
+
+def test_rule_missing_sidecar_key(tmp_path: Path) -> None:
+    path = write_pair(tmp_path, meta=sidecar(bottoming_out_mm=None))
+    expect_error(path, "leg_mid_span.toml", "key bottoming_out_mm", "missing required key")
+
+
+def test_rule_missing_sidecar_file(tmp_path: Path) -> None:
+    path = write_pair(tmp_path)
+    path.with_suffix(".toml").unlink()
+    expect_error(path, "leg_mid_span.toml", "missing sidecar")
+
+
+def test_rule_unknown_configuration(tmp_path: Path) -> None:
+    meta = sidecar()
+    meta["configuration"] = "leg_quarter_span"
+    path = write_pair(tmp_path, meta=meta)
+    expect_error(
+        path, "leg_mid_span.toml", "key configuration", "unknown configuration 'leg_quarter_span'"
+    )
+
+
+def test_rule_bad_provenance(tmp_path: Path) -> None:
+    path = write_pair(tmp_path, meta=sidecar(provenance="published"))
+    expect_error(path, "leg_mid_span.toml", "key provenance", "bad provenance 'published'")
+
+
+def test_rule_segment_mismatch(tmp_path: Path) -> None:
+    path = write_pair(tmp_path, meta=sidecar(segment="thigh"))
+    expect_error(path, "leg_mid_span.toml", "key segment", "does not match configuration")
+
+
+def test_rule_location_mismatch(tmp_path: Path) -> None:
+    path = write_pair(tmp_path, meta=sidecar(location="distal_third"))
+    expect_error(path, "leg_mid_span.toml", "key location", "does not match configuration")
+
+
+def test_rule_ram_position_mismatch(tmp_path: Path) -> None:
+    path = write_pair(tmp_path, meta=sidecar(ram_position=1 / 3))
+    expect_error(path, "leg_mid_span.toml", "key ram_position", "does not match location")
+
+
+def test_rule_bottoming_out_outside_corridor(tmp_path: Path) -> None:
+    path = write_pair(tmp_path, meta=sidecar(bottoming_out_mm=7.0))
+    expect_error(path, "leg_mid_span.toml", "key bottoming_out_mm", "outside")
+
+
+def test_check_corridors_unknown_name_and_orphans(tmp_path: Path) -> None:
+    write_pair(tmp_path / "a")
+    (tmp_path / "a" / "leg_quarter.csv").write_text("x\n", encoding="utf-8")
+    with pytest.raises(pc.CorridorError, match="leg_quarter.csv: unknown configuration name"):
+        pc.check_corridors(tmp_path / "a")
+
+    write_pair(tmp_path / "b")
+    (tmp_path / "b" / "leg_mid_span.toml").unlink()
+    with pytest.raises(pc.CorridorError, match="CSV without sidecar"):
+        pc.check_corridors(tmp_path / "b")
+
+    write_pair(tmp_path / "c")
+    (tmp_path / "c" / "thigh_mid_span.toml").write_text(
+        tomli_w.dumps(sidecar("thigh_mid_span")), encoding="utf-8"
+    )
+    with pytest.raises(pc.CorridorError, match="thigh_mid_span.toml: sidecar without CSV"):
+        pc.check_corridors(tmp_path / "c")
+
+    # a non-sidecar TOML (e.g. the reconstruction inputs) is ignored
+    write_pair(tmp_path / "d")
+    (tmp_path / "d" / "other_inputs.toml").write_text('title = "x"\n', encoding="utf-8")
+    assert [c.name for c in pc.check_corridors(tmp_path / "d")] == ["leg_mid_span"]
+
+
+def test_load_corridors_segment_filter_and_missing(tmp_path: Path) -> None:
+    for name in ("leg_mid_span", "thigh_mid_span", "thigh_distal_third"):
+        write_pair(tmp_path, name=name)
+    thigh = pc.load_corridors(tmp_path, segment="thigh")
+    assert list(thigh) == ["thigh_distal_third", "thigh_mid_span"]
+    assert list(pc.load_corridors(tmp_path)) == sorted(
+        ["leg_mid_span", "thigh_mid_span", "thigh_distal_third"]
+    )
+    with pytest.raises(pc.CorridorError, match="leg_distal_third"):
+        pc.load_corridors(tmp_path, segment="leg")
+
+
+def test_default_corridor_dir_and_env(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("PEDOPT_CORRIDORS", raising=False)
+    assert pc.default_corridor_dir() == SHIPPED
+    monkeypatch.setenv("PEDOPT_CORRIDORS", str(tmp_path))
+    assert pc.default_corridor_dir() == tmp_path
+
+
+def test_write_corridor_round_trip_and_no_partial_write(tmp_path: Path) -> None:
+    c = pc.load_corridor(write_pair(tmp_path / "src"))
+    out = pc.write_corridor(c, tmp_path / "out")
+    np.testing.assert_array_equal(out.mean_Nm, c.mean_Nm)
+    assert out.sidecar_dict() == c.sidecar_dict()
+    with pytest.raises(pc.CorridorError):
+        pc.Corridor(**{**_fields(c), "lower_Nm": c.mean_Nm + 1.0})
+    assert not list((tmp_path / "out").glob(".*.tmp"))
+
+
+def _fields(c: pc.Corridor) -> dict[str, Any]:
+    return {k: getattr(c, k) for k in c.__dataclass_fields__}
+
+
+def test_synthetic_corridor(tmp_path: Path) -> None:
+    template = pc.load_corridor(SHIPPED / "leg_distal_third.csv")
+    d = np.linspace(0.0, 30.0, 31)
+    s = pc.synthetic_corridor("leg_distal_third", d, 5.0 * d, band_fraction=0.2, template=template)
+    assert s.provenance == "synthetic" and "SYNTHETIC" in s.provenance_label
+    np.testing.assert_allclose(s.upper_Nm, 6.0 * d)
+    np.testing.assert_allclose(s.lower_Nm, 4.0 * d)
+    assert s.bottoming_out_mm == template.bottoming_out_mm
+    assert s.failure_moment_Nm == template.failure_moment_Nm
+    assert s.ram_position == template.ram_position
+    assert pc.write_corridor(s, tmp_path).provenance == "synthetic"
+    with pytest.raises(ValueError):
+        pc.synthetic_corridor("leg_mid_span", d, d, template=template)
+
+
+# ----------------------------------------------------------------- import
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_import_messy_digitised_curves(tmp_path: Path) -> None:
+    # average: piecewise linear through (0,0), (4,10), (10,70); unsorted, duplicate x=4
+    # (9 and 11 -> 10), WebPlotDigitizer-style header
+    avg = _write(tmp_path / "avg.csv", "X,Y\n10,70\n4,9\n0,0\n4,11\n7,40\n")
+    # upper: no header, different spacing, ends first (at 9.3 mm)
+    up = _write(tmp_path / "up.csv", "9.3,92.4\n0,0\n2,7.5\n")
+    # lower: header, comma-and-space separated, runs past the others (to 12 mm)
+    lo = _write(tmp_path / "lo.csv", "x, y\n0, 0\n4, 5\n12, 45\n")
+    out = tmp_path / "out"
+    c = pc.import_digitized(
+        avg,
+        up,
+        lo,
+        configuration="thigh_mid_span",
+        out_dir=out,
+        citation="digitised test",
+        risk50_moment_Nm=50.0,
+        bottoming_out_mm=4.0,
+    )
+    # common range 0 .. 9.3 (last x common to all three), 0.5 mm grid plus the end
+    assert c.deflection_mm[0] == 0.0 and c.deflection_mm[-1] == pytest.approx(9.3)
+    np.testing.assert_allclose(np.diff(c.deflection_mm[:-1]), 0.5)
+    assert c.n_rows == 20
+    at = {round(float(d), 3): i for i, d in enumerate(c.deflection_mm)}
+    assert c.mean_Nm[at[2.0]] == pytest.approx(5.0)  # halfway to the averaged (4, 10)
+    assert c.mean_Nm[at[4.0]] == pytest.approx(10.0)
+    assert c.mean_Nm[at[7.0]] == pytest.approx(40.0)
+    assert c.mean_Nm[at[8.5]] == pytest.approx(55.0)
+    assert c.upper_Nm[at[1.0]] == pytest.approx(3.75)
+    assert c.upper_Nm[at[5.0]] == pytest.approx(7.5 + 3 * (92.4 - 7.5) / 7.3)
+    assert c.lower_Nm[at[8.0]] == pytest.approx(5 + 4 * 40 / 8)
+    assert c.failure_moment_Nm == pytest.approx(c.peak_mean_Nm)  # default: peak of average
+    assert c.provenance == "digitized"
+    # written and valid on disk
+    reloaded = pc.load_corridor(out / "thigh_mid_span.csv")
+    np.testing.assert_allclose(reloaded.mean_Nm, c.mean_Nm)
+    assert reloaded.risk50_moment_Nm == 50.0 and reloaded.bottoming_out_mm == 4.0
+
+
+def test_import_starts_at_first_common_x_and_rejects_crossing(tmp_path: Path) -> None:
+    avg = _write(tmp_path / "avg.csv", "1,10\n3,30\n5,50\n")
+    up = _write(tmp_path / "up.csv", "0,0\n5,70\n")
+    lo = _write(tmp_path / "lo.csv", "0.2,0\n5,40\n")
+    c = pc.import_digitized(
+        avg,
+        up,
+        lo,
+        configuration="leg_mid_span",
+        out_dir=tmp_path / "o",
+        citation="t",
+        risk50_moment_Nm=40.0,
+        bottoming_out_mm=3.0,
+        grid_step_mm=1.0,
+    )
+    np.testing.assert_allclose(c.deflection_mm, [1, 2, 3, 4, 5])
+
+    bad_lo = _write(tmp_path / "bad_lo.csv", "1,0\n3,35\n5,40\n")  # above average at 3 mm
+    with pytest.raises(pc.CorridorError, match=r"at deflection 3 mm.*lower 35"):
+        pc.import_digitized(
+            avg,
+            up,
+            bad_lo,
+            configuration="leg_mid_span",
+            out_dir=tmp_path / "o2",
+            citation="t",
+            risk50_moment_Nm=40.0,
+            bottoming_out_mm=3.0,
+            grid_step_mm=1.0,
+        )
+    assert not (tmp_path / "o2" / "leg_mid_span.csv").exists()
+
+
+def test_import_rejects_non_numeric_line(tmp_path: Path) -> None:
+    avg = _write(tmp_path / "avg.csv", "x,y\n0,0\n1,oops\n2,3\n")
+    up = _write(tmp_path / "up.csv", "0,0\n2,5\n")
+    with pytest.raises(pc.CorridorError, match=r"avg.csv, line 3, column y"):
+        pc.import_digitized(
+            avg,
+            up,
+            up,
+            configuration="leg_mid_span",
+            out_dir=tmp_path,
+            citation="t",
+            risk50_moment_Nm=1.0,
+            bottoming_out_mm=1.0,
+        )
+
+
+def test_estimate_bottoming_out_near_kink() -> None:
+    d = np.linspace(0, 40, 81)
+    m = np.where(d < 24, 2.0 * d, 48 + 20 * (d - 24))
+    assert pc.estimate_bottoming_out_mm(d, m) == pytest.approx(24.0)
+
+
+# ----------------------------------------------------------------- reconstruction
+
+
+def test_shipped_corridors_equal_fresh_build(tmp_path: Path) -> None:
+    script = load_build_script()
+    assert script.main(["--out-dir", str(tmp_path)]) == 0
+    for name in pc.KNOWN_CONFIGURATIONS:
+        for suffix in (".csv", ".toml"):
+            fresh = (tmp_path / f"{name}{suffix}").read_bytes()
+            shipped = (SHIPPED / f"{name}{suffix}").read_bytes()
+            assert fresh == shipped, (
+                f"{name}{suffix} differs: rerun corridors/build_reconstructed.py"
+            )
+
+
+def test_reconstruction_properties() -> None:
+    script = load_build_script()
+    inputs = script.load_inputs()
+    built = script.build_corridors(inputs)
+    shipped = pc.load_corridors(SHIPPED)
+    assert set(built) == set(pc.KNOWN_CONFIGURATIONS) == set(shipped)
+    frac = inputs["common"]["bottoming_moment_fraction"]["value"]
+    for name, c in shipped.items():
+        seg = inputs["segments"][c.segment]
+        m_f = seg["failure_moment_Nm"]["value"]
+        assert c.is_reconstructed() and "RECONSTRUCTED" in c.provenance_label
+        assert "Ivarsson" in c.citation and "build_reconstructed.py" in c.citation
+        assert "NOT the published" in c.notes
+        assert c.peak_mean_Nm == pytest.approx(m_f)
+        assert c.failure_moment_Nm == pytest.approx(m_f) == c.risk50_moment_Nm
+        assert c.mean_Nm[-1] == pytest.approx(m_f)  # the peak is at failure
+        assert np.all(np.diff(c.mean_Nm) > 0), name  # monotone
+        assert c.deflection_mm[0] == 0 and np.all(c.mean_Nm[0] == 0)
+        assert c.bottoming_out_mm == seg["bottoming_out_mm"]["value"]
+        i_b = int(np.flatnonzero(np.isclose(c.deflection_mm, c.bottoming_out_mm))[0])
+        assert c.mean_Nm[i_b] == pytest.approx(frac * m_f)
+        # slope jumps at bottoming out (the kink)
+        left = (c.mean_Nm[i_b] - c.mean_Nm[i_b - 1]) / 0.5
+        right = (c.mean_Nm[i_b + 1] - c.mean_Nm[i_b]) / 0.5
+        assert right > 3 * left
+        cov = seg["failure_moment_sd_Nm"]["value"] / m_f
+        np.testing.assert_allclose(c.upper_Nm, c.mean_Nm * (1 + cov), rtol=1e-8, atol=1e-8)
+        assert c.ram_speed_m_s == 1.5
+    for seg, mid in (("leg", "leg_mid_span"), ("thigh", "thigh_mid_span")):
+        d_b = inputs["segments"][seg]["bottoming_out_mm"]["value"]
+        bone = inputs["segments"][seg]["mid_span_bone_phase_mm"]["value"]
+        assert shipped[mid].max_deflection_mm == pytest.approx(d_b + bone)
+        for third in ("proximal_third", "distal_third"):
+            name = f"{seg}_{third}"
+            if name in shipped:
+                assert shipped[name].max_deflection_mm < shipped[mid].max_deflection_mm
+                assert shipped[name].max_deflection_mm == pytest.approx(d_b + bone * 8 / 9)
+
+
+def test_every_reconstruction_input_has_source_or_assumption() -> None:
+    data = tomllib.loads((SHIPPED / "reconstruction_inputs.toml").read_text(encoding="utf-8"))
+    cited = ("literature-facts.md", "Table 4", "Experiments section")
+    found: list[str] = []
+
+    def walk(node: Any, where: str) -> None:
+        if isinstance(node, dict):
+            if any(_is_number(v) for v in node.values()):
+                assert set(node) == {"value", "source"}, f"{where}: number without source"
+                src = node["source"]
+                assert isinstance(src, str) and src.strip(), where
+                if src.startswith("assumption"):
+                    assert src.startswith("assumption: ") and len(src) > 30, where
+                else:
+                    assert any(c in src for c in cited), f"{where}: source cites nothing"
+                found.append(where)
+                return
+            for k, v in node.items():
+                walk(v, f"{where}.{k}" if where else k)
+        elif isinstance(node, list):
+            assert not any(_is_number(v) for v in node), f"{where}: bare numbers in a list"
+
+    walk(data, "")
+    assert len(found) == 13, found  # 5 common/shape + 4 per segment
+    for key in ("failure_location", "risk50"):
+        for seg in ("leg", "thigh"):
+            assert data["segments"][seg][key].startswith("assumption: ")
+    assert "8/9" in data["beam_theory"]["derivation"]
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def test_check_shipped_dir_passes() -> None:
+    checked = pc.check_corridors(SHIPPED)
+    assert [c.name for c in checked] == sorted(pc.KNOWN_CONFIGURATIONS)
+    assert all(math.isclose(c.ram_position, pc.RAM_POSITION[c.location]) for c in checked)
+
+
+# ----------------------------------------------------------------- CLI and plots
+
+
+def test_cli_check_ok_and_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["corridors", "check", "--dir", str(SHIPPED)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("OK  ") == 5 and "provenance=reconstructed" in out
+    assert "WARNING" in out and "RECONSTRUCTED" in out
+
+    rows = list(GOOD_ROWS)
+    rows[2] = ("2", "25", "26", "30")
+    write_pair(tmp_path, rows=rows)
+    assert cli.main(["corridors", "check", "--dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pedopt: error: ") and "row 3, column lower_Nm" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_cli_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["corridors", "show", "--dir", str(SHIPPED)]) == 0
+    out = capsys.readouterr().out
+    assert "WARNING" in out and "RECONSTRUCTED" in out
+    assert "max_defl_mm" in out and "bottoming_mm" in out
+    line = next(x for x in out.splitlines() if x.startswith("leg_mid_span "))
+    assert line.split() == [
+        "leg_mid_span",
+        "leg",
+        "mid_span",
+        "81",
+        "40.00",
+        "291.0",
+        "291.0",
+        "291.0",
+        "24.00",
+        "reconstructed",
+    ]
+    assert cli.main(["corridors", "show", "thigh_mid_span", "--dir", str(SHIPPED)]) == 0
+    out = capsys.readouterr().out
+    assert "thigh_mid_span" in out and "leg_mid_span" not in out
+    write_pair(tmp_path, meta=sidecar(provenance="digitized"))
+    assert cli.main(["corridors", "show", "--dir", str(tmp_path)]) == 0
+    assert "WARNING" not in capsys.readouterr().out
+    assert cli.main(["corridors", "show", "knee", "--dir", str(SHIPPED)]) == 2
+
+
+def test_cli_import(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    avg = _write(tmp_path / "a.csv", "0,0\n10,40\n20,200\n")
+    up = _write(tmp_path / "u.csv", "0,0\n10,50\n20,260\n")
+    lo = _write(tmp_path / "l.csv", "0,0\n10,30\n20,150\n")
+    out = tmp_path / "out"
+    argv = ["corridors", "import", "--average", str(avg), "--upper", str(up), "--lower", str(lo)]
+    argv += ["--configuration", "leg_distal_third", "--out-dir", str(out)]
+    argv += ["--grid-step-mm", "1", "--citation", "Ivarsson 2004 Fig. X (digitised)"]
+    argv += ["--risk50", "180", "--bottoming-out-mm", "10"]
+    assert cli.main(argv) == 0
+    assert "leg_distal_third" in capsys.readouterr().out
+    c = pc.load_corridor(out / "leg_distal_third.csv")
+    assert c.n_rows == 21 and c.provenance == "digitized"
+    assert c.failure_moment_Nm == pytest.approx(200.0) and c.risk50_moment_Nm == 180.0
+    assert c.mean_Nm[15] == pytest.approx(120.0)
+    # defaults recorded in the notes when risk50 and bottoming out are not given
+    argv2 = argv[:-4]
+    assert cli.main(argv2 + ["--failure-moment", "210"]) == 0
+    c2 = pc.load_corridor(out / "leg_distal_third.csv")
+    assert c2.failure_moment_Nm == 210.0 == c2.risk50_moment_Nm
+    assert c2.bottoming_out_mm == pytest.approx(10.0)
+    assert "estimated" in c2.notes and "assumption" in c2.notes
+    assert "replaced the existing digitized corridor" in capsys.readouterr().out
+
+
+def test_cli_plot_and_plot_corridors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "fig" / "c.png"
+    assert cli.main(["corridors", "plot", "--dir", str(SHIPPED), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "RECONSTRUCTED" in capsys.readouterr().out
+
+    from matplotlib.figure import Figure
+
+    corridors = pc.load_corridors(SHIPPED, segment="thigh")
+    path = pc.plot_corridors(corridors, tmp_path / "thigh.png")
+    assert path.stat().st_size > 10_000
+    fig = Figure()
+    ax = fig.subplots()
+    pc.draw_corridor(ax, corridors["thigh_mid_span"])
+    texts = [t.get_text() for t in ax.texts]
+    assert any("RECONSTRUCTED" in t and "Ivarsson" in t for t in texts)
+    assert "reconstructed" in ax.get_title()
+    assert "(mm)" in ax.get_xlabel() and "(Nm)" in ax.get_ylabel()
+
+
+def test_shipped_dir_copy_detects_tampering(tmp_path: Path) -> None:
+    copy = tmp_path / "c"
+    shutil.copytree(SHIPPED, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    text = (copy / "thigh_mid_span.csv").read_text(encoding="utf-8").splitlines()
+    d, m, lo, up = text[10].split(",")
+    text[10] = ",".join([d, m, str(float(m) + 1), up])
+    (copy / "thigh_mid_span.csv").write_text("\n".join(text) + "\n", encoding="utf-8")
+    with pytest.raises(pc.CorridorError, match=r"thigh_mid_span.csv, row 10, column lower_Nm"):
+        pc.check_corridors(copy)
