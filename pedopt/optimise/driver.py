@@ -1,0 +1,426 @@
+"""Run a calibration: Kriging-seeded DOE, then NSGA-II, checkpointed into a run directory.
+
+Stages write ``checkpoint/`` after every DOE batch and every generation, so a
+killed run resumed with ``--resume`` replays nothing and ends with the same
+Pareto front as an uninterrupted one (the pymoo algorithm, its random
+generator included, is pickled; the simulator is deterministic).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import pickle
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import tomli_w
+from pymoo.algorithms.moo.nsga2 import NSGA2
+from pymoo.core.population import Population
+from pymoo.operators.crossover.sbx import SBX
+from pymoo.operators.mutation.pm import PM
+
+from pedopt import __version__
+from pedopt.config import check_segment, load_toml, repo_root
+from pedopt.doe import DOEState, run_doe
+from pedopt.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from pedopt.optimise.evaluate import METRICS, Evaluator
+from pedopt.optimise.problem import CalibrationProblem
+from pedopt.optimise.select import hypervolume, pareto_indices
+from pedopt.optimise.settings import OptimiseSettings
+from pedopt.study import Study, load_study
+
+CHECKPOINT = "checkpoint"
+
+
+@dataclass
+class RunResult:
+    """What a finished run produced."""
+
+    run_dir: Path
+    study: Study
+    settings: OptimiseSettings
+    evaluations: pd.DataFrame
+    pareto: pd.DataFrame
+    selected: dict[str, Any]
+    history: pd.DataFrame
+
+
+class Progress:
+    """One status line per generation on a terminal; silent otherwise."""
+
+    def __init__(self, enabled: bool | None = None) -> None:
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def __call__(self, message: str) -> None:
+        if self.enabled:
+            print(message, file=sys.stderr, flush=True)
+
+
+def corridor_digest(study: Study) -> str:
+    """Hash of the corridor files the run calibrates against."""
+    h = hashlib.sha256()
+    for name, c in sorted(study.corridors.items()):
+        h.update(name.encode())
+        for arr in (c.deflection_mm, c.mean_Nm, c.lower_Nm, c.upper_Nm):
+            h.update(np.ascontiguousarray(arr, dtype=float).tobytes())
+        h.update(repr((c.bottoming_out_mm, c.ram_speed_m_s, c.risk50_moment_Nm)).encode())
+    return h.hexdigest()[:16]
+
+
+def resolved_config(study: Study, settings: OptimiseSettings) -> dict[str, Any]:
+    """The complete run configuration written to ``config.toml`` and compared on resume."""
+    return {
+        "segment": study.segment,
+        "corridor_dir": str(study.corridor_dir),
+        "corridor_digest": corridor_digest(study),
+        "corridors": {n: c.provenance for n, c in study.corridors.items()},
+        "model_config": str(study.model.source_path),
+        "model_digest": hashlib.sha256(study.model.source_path.read_bytes()).hexdigest()[:16],
+        "variables": study.space.names,
+        "settings": settings.to_dict(),
+    }
+
+
+def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if k not in a or k not in b:
+                out.append(
+                    f"{key}: {'missing' if k not in a else a[k]!r} -> "
+                    f"{'missing' if k not in b else b[k]!r}"
+                )
+            else:
+                out += _diff(a[k], b[k], key)
+        return out
+    return [] if a == b else [f"{prefix}: {a!r} -> {b!r}"]
+
+
+def _git_revision() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=repo_root(),
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _versions() -> dict[str, str]:
+    import joblib
+    import numba
+    import pymoo
+    import scipy
+    import sklearn
+
+    return {
+        "pedopt": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "scikit-learn": sklearn.__version__,
+        "pymoo": pymoo.__version__,
+        "pandas": pd.__version__,
+        "joblib": joblib.__version__,
+        "numba": numba.__version__,
+    }
+
+
+class Run:
+    """A calibration run bound to its directory."""
+
+    def __init__(
+        self, study: Study, settings: OptimiseSettings, run_dir: Path, jobs: int, progress: Progress
+    ) -> None:
+        self.study = study
+        self.settings = settings
+        self.dir = run_dir
+        self.progress = progress
+        o = settings.simulation
+        self.evaluator = Evaluator(
+            study,
+            settings.objectives,
+            {
+                name: study.sim_options(
+                    name,
+                    dt=settings.dt_s,
+                    output_interval=settings.output_interval_s,
+                    engine=o.engine,
+                    moment_support=o.moment_support,
+                )
+                for name in study.configurations
+            },
+            jobs=jobs,
+        )
+        self.problem = CalibrationProblem(self.evaluator)
+        self.history: list[dict[str, Any]] = []
+        self.timings = {"doe_s": 0.0, "nsga2_s": 0.0, "io_s": 0.0}
+        self.doe_state: DOEState | None = None
+        self.algorithm: NSGA2 | None = None
+        self.stage = "doe"
+        self.stop_reason = ""
+
+    # ---------------------------------------------------------------- checkpoints
+    @property
+    def ckpt(self) -> Path:
+        return self.dir / CHECKPOINT
+
+    def save_checkpoint(self) -> None:
+        t0 = time.perf_counter()
+        ev = self.evaluator
+        X = np.array(ev.log_X) if ev.log_X else np.empty((0, self.study.space.n_var))
+        F = np.array(ev.log_F) if ev.log_F else np.empty((0, 2))
+        metrics = pd.concat(ev.log_metrics, ignore_index=True) if ev.log_metrics else pd.DataFrame()
+        payload = {
+            "X": X,
+            "F": F,
+            "metric_columns": list(metrics.columns),
+            "metrics": metrics.to_numpy(dtype=float) if len(metrics) else np.empty((0, 0)),
+        }
+        buf = io.BytesIO()
+        np.savez(buf, **payload)
+        atomic_write_bytes(self.ckpt / "evaluations.npz", buf.getvalue())
+        if self.doe_state is not None:
+            atomic_write_json(self.ckpt / "doe_state.json", self.doe_state.to_dict())
+        if self.algorithm is not None:
+            atomic_write_bytes(self.ckpt / "algorithm.pkl", pickle.dumps(self.algorithm))
+        atomic_write_json(
+            self.ckpt / "state.json",
+            {
+                "stage": self.stage,
+                "history": self.history,
+                "timings": self.timings,
+                "stop_reason": self.stop_reason,
+            },
+        )
+        self.timings["io_s"] += time.perf_counter() - t0
+
+    def load_checkpoint(self) -> None:
+        state = json.loads((self.ckpt / "state.json").read_text())
+        self.stage = state["stage"]
+        self.history = state["history"]
+        self.timings = state["timings"]
+        self.stop_reason = state["stop_reason"]
+        data = np.load(self.ckpt / "evaluations.npz", allow_pickle=False)
+        metrics = pd.DataFrame(data["metrics"], columns=[str(c) for c in data["metric_columns"]])
+        self.evaluator.preload(data["X"], data["F"], metrics)
+        if (self.ckpt / "doe_state.json").exists():
+            self.doe_state = DOEState.from_dict(
+                json.loads((self.ckpt / "doe_state.json").read_text())
+            )
+        if (self.ckpt / "algorithm.pkl").exists():
+            self.algorithm = pickle.loads((self.ckpt / "algorithm.pkl").read_bytes())
+            self.algorithm.problem = self.problem
+
+    # ---------------------------------------------------------------- stages
+    def run_doe_stage(self) -> None:
+        d = self.settings.doe
+        space = self.study.space
+        t0 = time.perf_counter()
+
+        def on_batch(state: DOEState) -> None:
+            self.doe_state = state
+            q2 = state.q2_history[-1]["q2"] if state.q2_history else []
+            self.progress(
+                f"DOE batch {len(state.q2_history) - 1}: {len(state.X)} designs, "
+                f"Q2 = {', '.join(f'{v:.3f}' for v in q2)}, "
+                f"best f1 {state.F[:, 0].min():.4f}"
+            )
+            self.timings["doe_s"] += time.perf_counter() - t0_box[0]
+            self.save_checkpoint()
+            t0_box[0] = time.perf_counter()
+
+        t0_box = [t0]
+        self.doe_state = run_doe(
+            lambda X: self.evaluator.evaluate(X)[0],
+            space.lower,
+            space.upper,
+            n_initial=d.n_initial,
+            batch_size=d.batch_size,
+            budget=d.budget,
+            q2_target=d.q2_target,
+            min_distance=d.min_distance,
+            seed=self.settings.seed,
+            state=self.doe_state,
+            on_batch=on_batch,
+        )
+        self.timings["doe_s"] += time.perf_counter() - t0_box[0]
+        self.stage = "nsga2"
+        self.save_checkpoint()
+
+    def _new_algorithm(self) -> NSGA2:
+        g = self.settings.nsga2
+        n_var = self.study.space.n_var
+        doe = self.doe_state
+        assert doe is not None
+        sampling = Population.new("X", np.asarray(doe.X, dtype=float))
+        algorithm = NSGA2(
+            pop_size=g.pop_size,
+            n_offsprings=g.n_offsprings,
+            sampling=sampling,
+            crossover=SBX(prob=g.crossover_prob, eta=g.crossover_eta),
+            mutation=PM(prob=1.0, prob_var=g.mutation_prob or 1.0 / n_var, eta=g.mutation_eta),
+            eliminate_duplicates=g.eliminate_duplicates,
+        )
+        algorithm.setup(self.problem, seed=self.settings.seed, verbose=False)
+        return algorithm
+
+    def _record_generation(self, gen: int, elapsed: float) -> None:
+        F = np.array(self.evaluator.log_F)
+        front = F[pareto_indices(F, self.settings.objectives.penalty)]
+        hv = hypervolume(front, self.settings.termination.hv_reference)
+        self.history.append(
+            {
+                "generation": gen,
+                "evaluations": self.evaluator.n_evaluated,
+                "best_f1": float(F[:, 0].min()),
+                "best_f2": float(F[:, 1].min()),
+                "hypervolume": hv,
+                "front_size": int(len(front)),
+                "elapsed_s": round(elapsed, 3),
+            }
+        )
+
+    def _should_stop(self) -> str:
+        t = self.settings.termination
+        gen = self.history[-1]["generation"]
+        if gen >= t.max_generations:
+            return f"max_generations ({t.max_generations})"
+        if self.evaluator.n_evaluated + self.settings.nsga2.n_offsprings > t.max_evaluations:
+            return f"max_evaluations ({t.max_evaluations})"
+        if len(self.history) > t.window:
+            old = self.history[-1 - t.window]["hypervolume"]
+            new = self.history[-1]["hypervolume"]
+            if new - old <= t.hv_tolerance * max(abs(old), 1e-12):
+                return (
+                    f"hypervolume grew < {t.hv_tolerance:g} (relative) over {t.window} generations"
+                )
+        return ""
+
+    def run_nsga2_stage(self) -> None:
+        if self.algorithm is None:
+            self.algorithm = self._new_algorithm()
+            gen = 0
+        else:
+            gen = self.history[-1]["generation"] if self.history else 0
+        algorithm = self.algorithm
+        t_max = self.settings.termination.max_generations
+        while not self.stop_reason:
+            t0 = time.perf_counter()
+            pop = algorithm.ask()
+            algorithm.evaluator.eval(self.problem, pop)
+            algorithm.tell(infills=pop)
+            gen += 1
+            elapsed = time.perf_counter() - t0
+            self.timings["nsga2_s"] += elapsed
+            self._record_generation(gen, elapsed)
+            self.stop_reason = self._should_stop()
+            h = self.history[-1]
+            per_gen = self.timings["nsga2_s"] / max(gen, 1)
+            self.progress(
+                f"gen {gen:3d} | evals {h['evaluations']:6d} | best f1 {h['best_f1']:.4f} | "
+                f"best f2 {h['best_f2']:.4f} | HV {h['hypervolume']:.4f} | "
+                f"<= {per_gen * max(t_max - gen, 0):5.0f} s left"
+            )
+            if self.stop_reason:
+                self.stage = "done"
+            self.save_checkpoint()
+
+
+def start_run(
+    segment: str,
+    settings: OptimiseSettings,
+    *,
+    out_dir: str | Path | None = None,
+    corridor_dir: str | Path | None = None,
+    resume: str | Path | None = None,
+    jobs: int = 1,
+    progress: Progress | None = None,
+) -> Run:
+    """Validate everything, then create (or reopen) the run directory."""
+    check_segment(segment)
+    study = load_study(
+        segment, corridor_dir=corridor_dir, travel_margin_m=settings.travel_margin_mm * 1e-3
+    )
+    config = resolved_config(study, settings)
+    progress = progress or Progress()
+    if resume is not None:
+        run_dir = Path(resume)
+        if not (run_dir / "config.toml").is_file():
+            raise FileNotFoundError(f"{run_dir} is not a pedopt run directory (no config.toml)")
+        stored = load_toml(run_dir / "config.toml")
+        if stored.get("segment") != segment:
+            raise ValueError(
+                f"{run_dir} is a {stored.get('segment')!r} run; cannot resume it as "
+                f"a {segment!r} optimisation"
+            )
+        changes = _diff(stored, json.loads(json.dumps(config)))
+        if changes:
+            raise ValueError(
+                f"refusing to resume {run_dir}: the configuration changed: "
+                + "; ".join(changes[:8])
+            )
+        run = Run(study, settings, run_dir, jobs, progress)
+        if (run_dir / CHECKPOINT / "state.json").exists():
+            run.load_checkpoint()
+        return run
+    if out_dir is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out_dir = repo_root() / "runs" / f"{segment}-{stamp}"
+    run_dir = Path(out_dir)
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise FileExistsError(
+            f"{run_dir} exists and is not empty; use --resume {run_dir} or another --out"
+        )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.toml", tomli_w.dumps(config))
+    return Run(study, settings, run_dir, jobs, progress)
+
+
+def execute(run: Run) -> RunResult:
+    """Run (or finish) the stages, then write every output."""
+    from pedopt.optimise.outputs import write_outputs
+
+    t_start = time.perf_counter()
+    if run.stage == "doe":
+        run.run_doe_stage()
+    if run.stage == "nsga2":
+        run.run_nsga2_stage()
+    result = write_outputs(run)
+    manifest = {
+        "pedopt": __version__,
+        "versions": _versions(),
+        "platform": platform.platform(),
+        "git_revision": _git_revision(),
+        "segment": run.study.segment,
+        "profile": run.settings.profile,
+        "seed": run.settings.seed,
+        "jobs": run.evaluator.jobs,
+        "evaluations": run.evaluator.n_evaluated,
+        "doe_evaluations": len(run.doe_state.X) if run.doe_state is not None else 0,
+        "generations": run.history[-1]["generation"] if run.history else 0,
+        "stop_reason": run.stop_reason,
+        "doe_stop_reason": run.doe_state.stop_reason if run.doe_state is not None else None,
+        "timings_s": run.timings | {"this_session_s": time.perf_counter() - t_start},
+        "corridor_provenance": {n: c.provenance for n, c in run.study.corridors.items()},
+    }
+    atomic_write_json(run.dir / "manifest.json", manifest)
+    return result
+
+
+__all__ = ["METRICS", "Progress", "Run", "RunResult", "execute", "start_run"]
