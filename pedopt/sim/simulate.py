@@ -237,16 +237,19 @@ def _equilibrium(p_rig: Rig, r_xs, r_ys, cg_local, link2, link3, roller_local, g
     theta = np.zeros((n, 4))
     theta[:, 1:] = np.cumsum(phi, axis=1)
     q[:, 2:6] = theta
-    # Turn and lower the sagged specimen rigidly so both rollers sit on their plates.
+    # Turn and lower the sagged specimen rigidly so each roller sits on its plate with
+    # the static penetration of its own reaction (ra at the proximal, rb at the distal).
     c, s, _, _, parent = _chain(q, link2, link3)
     centre = parent[:, [0, 3]] + _rotate(roller_local, c[:, [0, 3]], s[:, [0, 3]])
-    beta = -np.arctan2(centre[:, 1, 1] - centre[:, 0, 1], centre[:, 1, 0] - centre[:, 0, 0])
+    target = p_rig.plate_w - p_rig.roller_radius + np.array([ra, rb]) / p_rig.plate_stiffness
+    du = centre[:, 1, 0] - centre[:, 0, 0]
+    dw = centre[:, 1, 1] - centre[:, 0, 1]
+    beta = np.arcsin((target[1] - target[0]) / np.hypot(du, dw)) - np.arctan2(dw, du)
     cb, sb = np.cos(beta), np.sin(beta)
     pivot = centre[:, 0]
     q[:, 0:2] = pivot + _rotate(q[:, 0:2] - pivot, cb, sb)
     q[:, 2:6] += beta[:, None]
-    target = p_rig.plate_w[0] - p_rig.roller_radius + ra / p_rig.plate_stiffness
-    q[:, 1] += target - pivot[:, 1]
+    q[:, 1] += target[0] - pivot[:, 1]
     return q
 
 
