@@ -128,7 +128,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot:
         from pedopt.plots import plot_moment_deflection
 
-        plot_moment_deflection(res, study.corridors[name], args.plot)
+        plot_moment_deflection(res, study.corridors[name], args.plot, cfc=args.cfc)
         print(f"plot: {args.plot}")
     return 0
 
@@ -169,7 +169,7 @@ def _cmd_optimise(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Assemble the parser; each job's module registers its own subcommand."""
-    from pedopt import corridors
+    from pedopt import bench, corridors
 
     parser = argparse.ArgumentParser(
         prog="pedopt",
@@ -203,6 +203,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--speed", type=float, help="ram speed in m/s (default: the corridor's)")
     sim.add_argument("--out", help="write the histories to this CSV")
     sim.add_argument("--plot", help="write a moment-deflection plot over the corridor (PNG)")
+    sim.add_argument(
+        "--cfc",
+        type=float,
+        default=180.0,
+        help="also draw the SAE J211 CFC-filtered moment (0: raw only; default 180)",
+    )
     sim.add_argument("--corridors", help="corridor folder (default: the shipped corridors/)")
     sim.set_defaults(func=_cmd_simulate)
 
@@ -215,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--jobs", type=int, default=1, help="local worker processes (joblib)")
     opt.add_argument("--corridors", help="corridor folder (default: the shipped corridors/)")
     opt.set_defaults(func=_cmd_optimise)
+
+    bench.register_cli(sub)
     return parser
 
 

@@ -13,6 +13,11 @@ deflection range, every restraint whose elastic torque is at least
 ``|(elastic + damping) / elastic - target_ratio|``; f2 is the mean of those
 terms over restraints and configurations.
 
+The segment moment is first passed through an SAE J211 CFC filter
+(``moment_filter_cfc``; 0 disables it), as test data are before corridors are
+built from them: the corridors average filtered signals of several specimens,
+so the ringing a single rigid-ram impact excites is not part of them.
+
 A design that diverges, or never reaches the corridor's end, scores the large
 finite ``penalty`` on both objectives instead of NaN.
 """
@@ -24,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pedopt.corridors import Corridor
+from pedopt.filters import cfc_filter
 from pedopt.sim.simulate import OK, SimulationResult
 
 
@@ -34,8 +40,14 @@ class ObjectiveSettings:
     target_ratio: float = 1.69
     ratio_min_share: float = 0.1
     penalty: float = 10.0
+    moment_filter_cfc: float = 0.0
 
     def __post_init__(self) -> None:
+        if not self.moment_filter_cfc >= 0:
+            raise ValueError(
+                f"moment_filter_cfc = {self.moment_filter_cfc!r}; expected >= 0 "
+                "(0 disables filtering)"
+            )
         if not self.target_ratio > 0:
             raise ValueError(f"target_ratio = {self.target_ratio!r}; expected > 0")
         if not 0 < self.ratio_min_share <= 1:
@@ -70,13 +82,29 @@ def corridor_fit(
     return {"rms_Nm": rms, "nrms": rms / corridor.peak_mean_Nm, "inside": inside}
 
 
+def measured_moment(result: SimulationResult, cfc: float) -> np.ndarray:
+    """Segment moment as measured: CFC-filtered over each design's finite history."""
+    if cfc == 0 or result.moment.shape[1] < 16:
+        return result.moment
+    dt = float(result.time[1] - result.time[0])
+    finite = np.all(np.isfinite(result.moment), axis=1)
+    out = np.array(result.moment, dtype=float)
+    if finite.any():
+        out[finite] = cfc_filter(result.moment[finite], dt, cfc, axis=1)
+    return out
+
+
 def ratio_error(
-    result: SimulationResult, corridor: Corridor, settings: ObjectiveSettings
+    result: SimulationResult,
+    corridor: Corridor,
+    settings: ObjectiveSettings,
+    moment: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Dynamic/static torque ratio at peak segment moment, and its deviation from target."""
     n = result.n_designs
     within = result.deflection <= corridor.max_deflection_m + 1e-12
-    moment = np.where(within & np.isfinite(result.moment), result.moment, -np.inf)
+    moment = result.moment if moment is None else moment
+    moment = np.where(within & np.isfinite(moment), moment, -np.inf)
     peak = np.argmax(moment, axis=1)
     rows = np.arange(n)
     el = result.elastic[rows, peak]

@@ -14,6 +14,7 @@ import pandas as pd  # noqa: E402
 from pedopt.corridors import draw_corridor  # noqa: E402
 from pedopt.io import atomic_savefig, atomic_write_csv, atomic_write_json  # noqa: E402
 from pedopt.model.space import Characteristics  # noqa: E402
+from pedopt.objectives import measured_moment  # noqa: E402
 from pedopt.optimise.select import pareto_indices, select  # noqa: E402
 from pedopt.sim.simulate import simulate  # noqa: E402
 
@@ -82,7 +83,24 @@ def _plot_fits(run: Run, sims: dict[str, Any]) -> None:
         res = sims[name]
         d = res.deflection[0] * 1e3
         keep = np.isfinite(d) & (d <= corridor.max_deflection_mm + 1e-9)
-        ax.plot(d[keep], res.moment[0][keep], c="tab:red", lw=2, label="selected design")
+        cfc = run.settings.objectives.moment_filter_cfc
+        if cfc:
+            ax.plot(
+                d[keep],
+                res.moment[0][keep],
+                c="tab:red",
+                lw=0.8,
+                alpha=0.45,
+                label="selected design, raw",
+            )
+        measured = measured_moment(res, cfc)[0]
+        ax.plot(
+            d[keep],
+            measured[keep],
+            c="tab:red",
+            lw=2,
+            label=f"selected design{f' (CFC {cfc:g})' if cfc else ''}",
+        )
         ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     atomic_savefig(run.dir / "fits.png", fig)
