@@ -1,0 +1,451 @@
+"""Write one self-contained HTML report of a calibration run (images embedded as base64).
+
+``pedopt report RUN_DIR [--out FILE.html]``: configuration summary, corridor provenance
+(with a prominent warning for reconstructed or synthetic corridors), Pareto front, fits,
+convergence, the selected design's variables and characteristics, its injury moments
+beside the paper's, and timings. Injury moments are computed (and cached in the run's
+``injury.csv``) when missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import io
+import math
+import os
+import time
+from collections.abc import Collection
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from pedopt import __version__  # noqa: E402
+from pedopt.injury import (  # noqa: E402
+    CRITERION,
+    PAPER_SOURCE,
+    RunData,
+    compute_injury,
+    open_run,
+    read_injury,
+    write_injury,
+)
+from pedopt.io import atomic_write_text  # noqa: E402
+from pedopt.optimise.outputs import characteristic_tables  # noqa: E402
+
+REPORT_NAME = "report.html"
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 72em; color: #222; }
+h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; margin-top: 2em; }
+table { border-collapse: collapse; margin: 0.8em 0; font-size: 0.9em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
+th { background: #f2f2f2; } td.text, th.text { text-align: left; }
+tr.selected td { background: #fff6d6; font-weight: bold; }
+img { max-width: 100%; border: 1px solid #ddd; }
+.warning { border: 3px solid #c00; background: #fde8e8; color: #600; padding: 0.8em 1.2em;
+  font-size: 1.05em; margin: 1em 0; }
+.warning strong { color: #c00; font-size: 1.15em; }
+.note { color: #555; font-size: 0.9em; } .missing { color: #a00; font-style: italic; }
+"""
+
+
+def _e(value: Any) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _f(value: Any, spec: str = ".4g") -> str:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return _e(value)
+    return format(v, spec) if math.isfinite(v) else "&ndash;"
+
+
+def _table(
+    header: list[str], rows: list[list[Any]], *, text_cols: int = 1, marked: Collection[int] = ()
+) -> str:
+    """An HTML table; the first ``text_cols`` columns left-aligned, rows in ``marked`` bold."""
+    head = "".join(
+        f'<th class="text">{_e(h)}</th>' if i < text_cols else f"<th>{_e(h)}</th>"
+        for i, h in enumerate(header)
+    )
+    body = []
+    for j, row in enumerate(rows):
+        cells = "".join(
+            f'<td class="text">{c}</td>' if i < text_cols else f"<td>{c}</td>"
+            for i, c in enumerate(row)
+        )
+        cls = ' class="selected"' if j in marked else ""
+        body.append(f"<tr{cls}>{cells}</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _img_bytes(data: bytes, alt: str) -> str:
+    encoded = base64.b64encode(data).decode("ascii")
+    return f'<p><img alt="{_e(alt)}" src="data:image/png;base64,{encoded}"></p>'
+
+
+def _img_file(path: Path, alt: str) -> str:
+    if not path.is_file():
+        return f'<p class="missing">{_e(path.name)} is not in the run directory.</p>'
+    return _img_bytes(path.read_bytes(), alt)
+
+
+def _figure_png(fig: Any) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _injury_figure(rows: pd.DataFrame) -> bytes:
+    """Restraint moments at 50% risk (elastic and damping parts) beside the paper's values."""
+    fig, ax = plt.subplots(figsize=(1.9 * len(rows) + 2.5, 3.8))
+    x = np.arange(len(rows))
+    elastic = rows["elastic_moment_Nm"].to_numpy(float)
+    damping = rows["damping_moment_Nm"].to_numpy(float)
+    paper = rows["paper_injury_moment_Nm"].to_numpy(float)
+    ax.bar(x - 0.2, np.nan_to_num(elastic), 0.4, color="tab:blue", label="pedopt: elastic")
+    ax.bar(
+        x - 0.2,
+        np.nan_to_num(damping),
+        0.4,
+        bottom=np.nan_to_num(elastic),
+        color="tab:cyan",
+        label="pedopt: damping",
+    )
+    ax.bar(x + 0.2, paper, 0.4, color="0.55", label="paper (Kerrigan et al.)")
+    for i, status in enumerate(rows["status"]):
+        if status != "reached":
+            ax.text(x[i] - 0.2, 5, status.replace("_", " "), rotation=90, ha="center", va="bottom")
+    labels = [f"{c}\n({r})" for c, r in zip(rows["configuration"], rows["restraint"], strict=True)]
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_ylabel("restraint moment at 50% risk (Nm)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _figure_png(fig)
+
+
+def _warning(run: RunData) -> str:
+    odd = [c for c in run.study.corridors.values() if c.provenance != "digitized"]
+    if not odd:
+        return ""
+    items = "".join(
+        f"<li><b>{_e(c.name)}</b>: {_e(c.provenance_label)}. {_e(c.notes)}</li>" for c in odd
+    )
+    return (
+        '<div class="warning" id="provenance-warning"><strong>Corridor provenance warning'
+        f"</strong><p>{len(odd)} of {len(run.study.corridors)} corridors of this run are not "
+        "digitised published data. Every fit, design and injury moment below is calibrated "
+        "against them and is only as good as the assumptions they were built from; it is not "
+        "a reproduction of the paper's results.</p><ul>"
+        f"{items}</ul></div>"
+    )
+
+
+def _summary(run: RunData) -> str:
+    m, c, s = run.manifest, run.config, run.settings
+    rows = [
+        ["segment", _e(run.segment)],
+        ["profile", _e(s.profile)],
+        ["seed", _e(s.seed)],
+        [
+            "evaluations (DOE)",
+            f"{_e(m.get('evaluations', '?'))} ({_e(m.get('doe_evaluations', '?'))})",
+        ],
+        ["generations", _e(m.get("generations", "?"))],
+        ["stop reason", _e(m.get("stop_reason", "?"))],
+        ["time step / output interval", f"{s.dt_s:g} s / {s.output_interval_s:g} s"],
+        ["selection", f"{_e(s.selection.rule)}, weights {_e(list(s.selection.weights))}"],
+        ["corridor folder", _e(c["corridor_dir"])],
+        ["corridor digest", _e(c["corridor_digest"])],
+        ["model config", _e(c.get("model_config", ""))],
+        ["model digest", _e(c["model_digest"])],
+        ["git revision", _e(m.get("git_revision", "unknown"))],
+        ["pedopt (run / report)", f"{_e(m.get('pedopt', '?'))} / {_e(__version__)}"],
+        ["platform", _e(m.get("platform", "?"))],
+    ]
+    return _table(["item", "value"], rows, text_cols=2)
+
+
+def _corridors(run: RunData) -> str:
+    rows = [
+        [
+            _e(c.name),
+            _e(c.location),
+            _e(c.provenance),
+            _f(c.ram_speed_m_s),
+            _f(c.failure_moment_Nm, ".1f"),
+            _f(c.risk50_moment_Nm, ".1f"),
+            _f(c.bottoming_out_mm, ".1f"),
+            _f(c.max_deflection_mm, ".1f"),
+        ]
+        for c in run.study.corridors.values()
+    ]
+    header = [
+        "configuration",
+        "location",
+        "provenance",
+        "ram speed (m/s)",
+        "failure (Nm)",
+        "50% risk (Nm)",
+        "bottoming out (mm)",
+        "last deflection (mm)",
+    ]
+    return _table(header, rows, text_cols=3)
+
+
+def _pareto(run: RunData) -> str:
+    path = run.dir / "pareto.csv"
+    if not path.is_file():
+        return '<p class="missing">pareto.csv is not in the run directory.</p>'
+    front = pd.read_csv(path).sort_values("f1")
+    names = run.study.configurations
+    chosen = run.selected_eval
+    rows, marked = [], set()
+    for j, (_, r) in enumerate(front.iterrows()):
+        if int(r["eval"]) == chosen:
+            marked.add(j)
+        rows.append(
+            [str(int(r["eval"])), _f(r["f1"]), _f(r["f2"])]
+            + [_f(100 * r[f"{n}_nrms"], ".2f") for n in names]
+        )
+    header = ["eval", "f1", "f2"] + [f"{n} nRMS (%)" for n in names]
+    return _table(header, rows, marked=marked)
+
+
+def _fit_metrics(sel: dict[str, Any]) -> str:
+    rows = [
+        [
+            _e(n),
+            _f(100 * m["nrms"], ".2f"),
+            _f(m["rms_Nm"], ".1f"),
+            _f(100 * m["inside"], ".1f"),
+            _f(m["ratio_error"], ".3f"),
+            _e(m["status"]),
+        ]
+        for n, m in sel["per_configuration"].items()
+    ]
+    header = [
+        "configuration",
+        "normalised RMS (%)",
+        "RMS (Nm)",
+        "inside band (%)",
+        "|ratio - target|",
+        "status",
+    ]
+    return _table(header, rows)
+
+
+def _design_tables(run: RunData, sel: dict[str, Any]) -> str:
+    space = run.study.space
+    lower = dict(zip(space.names, space.lower, strict=True))
+    upper = dict(zip(space.names, space.upper, strict=True))
+    var_rows = [
+        [_e(n), _f(sel["variables"][n], ".6g"), _e(space.units(n)), _f(lower[n]), _f(upper[n])]
+        for n in space.names
+    ]
+    out = [
+        "<h3>Variables</h3>",
+        _table(["variable", "value", "unit", "lower", "upper"], var_rows, text_cols=1),
+    ]
+    x = np.array([[sel["variables"][n] for n in space.names]])
+    tables = characteristic_tables(space.decode(x, check_bounds=False), 0, space.restraints)
+    out.append("<h3>Characteristics</h3>")
+    out.append(
+        '<p class="note">Restraint loading functions pass through the origin and are odd '
+        "(M(-phi) = -M(phi)); the last point is fixed; damping is linear in the bending "
+        "simulations.</p>"
+    )
+    for r in space.restraints:
+        t = tables[f"{r}_restraint"]
+        rows = [
+            [_f(a, ".5g"), _f(m, ".5g")]
+            for a, m in zip(t["angle_rad"], t["moment_Nm"], strict=True)
+        ]
+        out.append(
+            f"<h4>{_e(r)} restraint (damping {_f(t['damping_Nms'], '.4g')} Nms)</h4>"
+            + _table(["angle (rad)", "moment (Nm)"], rows, text_cols=0)
+        )
+    skin = tables["skin"]
+    rows = [
+        [_f(p, ".5g"), _f(s, ".5g")]
+        for p, s in zip(skin["penetration_m"], skin["stress_Pa"], strict=True)
+    ]
+    out.append(
+        "<h4>skin contact</h4>" + _table(["penetration (m)", "stress (Pa)"], rows, text_cols=0)
+    )
+    return "".join(out)
+
+
+def _injury_rows_html(rows: pd.DataFrame) -> str:
+    body = []
+    for _, r in rows.iterrows():
+        ours, paper = float(r["injury_moment_Nm"]), float(r["paper_injury_moment_Nm"])
+        ratio = ours / paper if math.isfinite(ours) and math.isfinite(paper) else math.nan
+        body.append(
+            [
+                _e(r["configuration"]),
+                _e(r["restraint"]),
+                _f(r["risk50_segment_moment_Nm"], ".1f"),
+                _f(ours, ".1f"),
+                _f(r["elastic_moment_Nm"], ".1f"),
+                _f(r["damping_moment_Nm"], ".1f"),
+                _f(r["time_ms"], ".2f"),
+                _f(r["deflection_mm"], ".1f"),
+                _e(r["status"]),
+                _f(paper, ".0f"),
+                _f(ratio, ".2f"),
+            ]
+        )
+    header = [
+        "configuration",
+        "restraint",
+        "50% risk segment moment (Nm)",
+        "restraint moment (Nm)",
+        "elastic (Nm)",
+        "damping (Nm)",
+        "time (ms)",
+        "deflection (mm)",
+        "status",
+        "paper (Nm)",
+        "pedopt / paper",
+    ]
+    return _table(header, body, text_cols=2)
+
+
+def _injury(run: RunData, timings: dict[str, float]) -> str:
+    chosen = run.selected_eval
+    rows = read_injury(run, chosen)
+    note = "from the run's injury.csv"
+    if rows is None:
+        t0 = time.perf_counter()
+        result = compute_injury(run, "selected")
+        write_injury(run, result)
+        timings["injury (this report)"] = time.perf_counter() - t0
+        rows = result.frame
+        note = "computed for this report (and written to the run's injury.csv)"
+    rows = rows.sort_values("configuration").reset_index(drop=True)
+    curves = ", ".join(sorted(set(rows["risk_curve"])))
+    out = [
+        f"<p>Criterion: {_e(CRITERION)}. Ram travel up to {_f(rows['travel_mm'].max(), '.1f')} "
+        f"mm. Risk curves: {_e(curves)}. Values {_e(note)}.</p>",
+        _injury_rows_html(rows),
+        _img_bytes(_injury_figure(rows), "injury moments against the paper"),
+        f'<p class="note">Paper: {_e(PAPER_SOURCE)}. A row whose status is not "reached" never '
+        "reached the 50%-risk segment moment within the ram travel; its moments are left "
+        "empty, not zero.</p>",
+    ]
+    other = pd.read_csv(run.dir / "injury.csv")
+    other = other[other["eval"] != chosen]
+    if len(other):
+        out.append(f"<h3>Other designs in injury.csv ({other['eval'].nunique()})</h3>")
+        table_rows = [
+            [
+                str(int(r["eval"])),
+                _e(r["configuration"]),
+                _f(r["injury_moment_Nm"], ".1f"),
+                _e(r["status"]),
+            ]
+            for _, r in other.iterrows()
+        ]
+        out.append(
+            _table(
+                ["eval", "configuration", "restraint moment (Nm)", "status"],
+                table_rows,
+                text_cols=2,
+            )
+        )
+    return "".join(out)
+
+
+def _timings(run: RunData, timings: dict[str, float]) -> str:
+    rows = [[_e(k), _f(v, ".2f")] for k, v in run.manifest.get("timings_s", {}).items()]
+    rows += [[_e(k), _f(v, ".2f")] for k, v in timings.items()]
+    return _table(["stage", "seconds"], rows)
+
+
+def build_report(run: RunData) -> str:
+    """The report of ``run`` as one HTML document (no external resources)."""
+    sel = run.require_selected()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    injury = _injury(run, timings)
+    title = f"pedopt calibration report: {run.segment} ({run.dir.name})"
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{_e(title)}</h1>",
+        f'<p class="note">Run directory {_e(run.dir.resolve())}; report by pedopt '
+        f"{_e(__version__)} on {_e(time.strftime('%Y-%m-%d %H:%M'))}.</p>",
+        _warning(run),
+        "<h2>Configuration</h2>",
+        _summary(run),
+        "<h2>Corridors</h2>",
+        _corridors(run),
+        "<h2>Pareto front</h2>",
+        _img_file(run.dir / "pareto.png", "Pareto front"),
+        _pareto(run),
+        "<h2>Fits of the selected design</h2>",
+        f"<p>Selected design: eval {_e(sel['eval'])} by rule {_e(sel['rule'])} "
+        f"(f1 = {_f(sel['f1'])}, f2 = {_f(sel['f2'])}).</p>",
+        _img_file(run.dir / "fits.png", "fits over the corridor bands"),
+        _fit_metrics(sel),
+        "<h2>Convergence</h2>",
+        _img_file(run.dir / "convergence.png", "convergence"),
+        "<h2>Selected design</h2>",
+        _design_tables(run, sel),
+        "<h2>Injury moments</h2>",
+        injury,
+        "<h2>Timings</h2>",
+    ]
+    timings["report total"] = time.perf_counter() - t0
+    parts += [_timings(run, timings), "</body></html>"]
+    return "\n".join(p for p in parts if p)
+
+
+def write_report(
+    run_dir: str | os.PathLike,
+    out: str | os.PathLike | None = None,
+    *,
+    corridor_dir: str | os.PathLike | None = None,
+) -> Path:
+    """Write the report of a run (default ``RUN_DIR/report.html``); return its path."""
+    run = open_run(run_dir, corridor_dir=corridor_dir)
+    path = Path(out) if out is not None else run.dir / REPORT_NAME
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"report output {path}; expected a file name ending in .html")
+    return atomic_write_text(path, build_report(run))
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    path = write_report(args.run_dir, args.out, corridor_dir=args.corridors)
+    print(f"wrote {path}")
+    return 0
+
+
+def register_cli(subparsers: Any) -> None:
+    """Add ``pedopt report RUN_DIR [--out FILE.html]`` to the top-level subparsers."""
+    p = subparsers.add_parser(
+        "report",
+        help="write a self-contained HTML report of a run",
+        description="One HTML file (images embedded) summarising a calibration run.",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a finished `pedopt optimise` run folder")
+    p.add_argument("--out", default=None, help=f"output file (default RUN_DIR/{REPORT_NAME})")
+    p.add_argument(
+        "--corridors", default=None, help="corridor folder (default: the run's config.toml)"
+    )
+    p.set_defaults(func=_cmd_report)
+
+
+__all__ = ["build_report", "register_cli", "write_report"]
