@@ -124,10 +124,9 @@ def configuration_metrics(
 ) -> dict[str, np.ndarray]:
     """All per-design metrics of one configuration, penalties applied."""
     deflection = np.nanmax(np.where(np.isfinite(result.deflection), result.deflection, -np.inf), 0)
-    fit = corridor_fit(
-        deflection, np.where(result.status[:, None] == OK, result.moment, np.nan), corridor
-    )
-    ratio = ratio_error(result, corridor, settings)
+    moment = measured_moment(result, settings.moment_filter_cfc)
+    fit = corridor_fit(deflection, np.where(result.status[:, None] == OK, moment, np.nan), corridor)
+    ratio = ratio_error(result, corridor, settings, moment)
     failed = (result.status != OK) | ~np.isfinite(fit["nrms"]) | ~np.isfinite(ratio["ratio_error"])
     return {
         "nrms": np.where(failed, settings.penalty, fit["nrms"]),

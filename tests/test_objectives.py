@@ -116,3 +116,19 @@ def test_settings_validation():
         ObjectiveSettings(target_ratio=0.0)
     with pytest.raises(ValueError, match="ratio_min_share"):
         ObjectiveSettings(ratio_min_share=1.5)
+
+
+def test_objective_filters_the_measured_moment(corridor):
+    """Ringing well above CFC 180 is not scored; the same ringing unfiltered is."""
+    d = np.linspace(0.0, 0.042, 421)  # samples 0.1 mm (1e-4 s) apart
+    t = np.arange(len(d)) * 1e-4
+    mean = np.interp(d * 1e3, corridor.deflection_mm, corridor.mean_Nm)
+    ringing = 30.0 * np.sin(2 * np.pi * 1700.0 * t + 0.3)
+    moment = (mean + ringing)[None, :]
+    el = np.ones((1, len(d), 3))
+    res = _result(d, moment, el, 0.69 * el, [OK])
+    res.time = t
+    raw = configuration_metrics(res, corridor, ObjectiveSettings(moment_filter_cfc=0))
+    filtered = configuration_metrics(res, corridor, ObjectiveSettings(moment_filter_cfc=180))
+    assert raw["nrms"][0] > 0.09  # 30 / sqrt(2) / 200
+    assert filtered["nrms"][0] < 0.01
