@@ -146,6 +146,7 @@ def _cmd_optimise(args: argparse.Namespace) -> int:
         corridor_dir=args.corridors,
         resume=args.resume,
         jobs=args.jobs,
+        scheduler=args.scheduler,
     )
     print(
         f"pedopt: {args.segment} calibration ({settings.profile} profile) in {run.dir}",
@@ -163,13 +164,20 @@ def _cmd_optimise(args: argparse.Namespace) -> int:
         f"{result.evaluations.shape[0]} designs evaluated; {len(result.pareto)} on the front; "
         f"stopped: {run.stop_reason}"
     )
+    if not args.no_report:
+        from pedopt.injury import format_table, injury_moments
+        from pedopt.report import write_report
+
+        table = injury_moments(run.dir, "selected", corridor_dir=args.corridors)
+        print(format_table(table))
+        print(f"report: {write_report(run.dir, corridor_dir=args.corridors)}")
     print(f"results: {run.dir}")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Assemble the parser; each job's module registers its own subcommand."""
-    from pedopt import bench, corridors
+    from pedopt import bench, corridors, export, injury, report
 
     parser = argparse.ArgumentParser(
         prog="pedopt",
@@ -212,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--corridors", help="corridor folder (default: the shipped corridors/)")
     sim.set_defaults(func=_cmd_simulate)
 
+    from pedopt.parallel import scheduler_argument
+
     opt = sub.add_parser("optimise", help="calibrate a segment (Kriging DOE + NSGA-II)")
     opt.add_argument("segment", choices=["leg", "thigh"])
     opt.add_argument("--profile", default="default", help="profile of configs/optimise.toml")
@@ -219,9 +229,24 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--out", help="run directory (default runs/SEGMENT-TIMESTAMP)")
     opt.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
     opt.add_argument("--jobs", type=int, default=1, help="local worker processes (joblib)")
+    opt.add_argument(
+        "--scheduler",
+        type=scheduler_argument,
+        metavar="tcp://HOST:PORT | local:N",
+        help="evaluate on a Dask cluster (its address) or on a LocalCluster of N worker "
+        "processes started here, instead of --jobs; needs pip install 'pedopt[dask]'",
+    )
     opt.add_argument("--corridors", help="corridor folder (default: the shipped corridors/)")
+    opt.add_argument(
+        "--no-report",
+        action="store_true",
+        help="skip the injury moments and the HTML report at the end",
+    )
     opt.set_defaults(func=_cmd_optimise)
 
+    injury.register_cli(sub)
+    export.register_cli(sub)
+    report.register_cli(sub)
     bench.register_cli(sub)
     return parser
 

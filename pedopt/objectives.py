@@ -75,7 +75,8 @@ def corridor_fit(
 ) -> dict[str, np.ndarray]:
     """RMS error (Nm), normalised RMS and in-band fraction of N moment curves."""
     grid = corridor.deflection_m
-    sim = resample(deflection_m, moment, grid)
+    # C order: each design's RMS then sums in the same order whatever the batch size
+    sim = np.ascontiguousarray(resample(deflection_m, moment, grid))
     err = sim - corridor.mean_Nm[None, :]
     rms = np.sqrt(np.mean(err * err, axis=1))
     inside = np.mean((sim >= corridor.lower_Nm) & (sim <= corridor.upper_Nm), axis=1)

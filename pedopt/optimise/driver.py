@@ -36,6 +36,7 @@ from pedopt.optimise.evaluate import METRICS, Evaluator
 from pedopt.optimise.problem import CalibrationProblem
 from pedopt.optimise.select import hypervolume, pareto_indices
 from pedopt.optimise.settings import OptimiseSettings
+from pedopt.parallel import check_backend
 from pedopt.study import Study, load_study
 
 CHECKPOINT = "checkpoint"
@@ -145,7 +146,13 @@ class Run:
     """A calibration run bound to its directory."""
 
     def __init__(
-        self, study: Study, settings: OptimiseSettings, run_dir: Path, jobs: int, progress: Progress
+        self,
+        study: Study,
+        settings: OptimiseSettings,
+        run_dir: Path,
+        jobs: int,
+        progress: Progress,
+        scheduler: str | None = None,
     ) -> None:
         self.study = study
         self.settings = settings
@@ -166,6 +173,7 @@ class Run:
                 for name in study.configurations
             },
             jobs=jobs,
+            scheduler=scheduler,
         )
         self.problem = CalibrationProblem(self.evaluator)
         self.history: list[dict[str, Any]] = []
@@ -350,10 +358,17 @@ def start_run(
     corridor_dir: str | Path | None = None,
     resume: str | Path | None = None,
     jobs: int = 1,
+    scheduler: str | None = None,
     progress: Progress | None = None,
 ) -> Run:
-    """Validate everything, then create (or reopen) the run directory."""
+    """Validate everything, then create (or reopen) the run directory.
+
+    ``scheduler`` (``local:N`` or ``tcp://HOST:PORT``) evaluates on Dask instead of
+    ``jobs`` local processes; it is not part of the run's configuration (results do
+    not depend on it), so a run may be resumed on another backend.
+    """
     check_segment(segment)
+    check_backend(jobs, scheduler)
     study = load_study(
         segment, corridor_dir=corridor_dir, travel_margin_m=settings.travel_margin_mm * 1e-3
     )
@@ -375,7 +390,7 @@ def start_run(
                 f"refusing to resume {run_dir}: the configuration changed: "
                 + "; ".join(changes[:8])
             )
-        run = Run(study, settings, run_dir, jobs, progress)
+        run = Run(study, settings, run_dir, jobs, progress, scheduler)
         if (run_dir / CHECKPOINT / "state.json").exists():
             run.load_checkpoint()
         return run
@@ -389,7 +404,7 @@ def start_run(
         )
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.toml", tomli_w.dumps(config))
-    return Run(study, settings, run_dir, jobs, progress)
+    return Run(study, settings, run_dir, jobs, progress, scheduler)
 
 
 def execute(run: Run) -> RunResult:
@@ -397,10 +412,13 @@ def execute(run: Run) -> RunResult:
     from pedopt.optimise.outputs import write_outputs
 
     t_start = time.perf_counter()
-    if run.stage == "doe":
-        run.run_doe_stage()
-    if run.stage == "nsga2":
-        run.run_nsga2_stage()
+    try:
+        if run.stage == "doe":
+            run.run_doe_stage()
+        if run.stage == "nsga2":
+            run.run_nsga2_stage()
+    finally:
+        run.evaluator.close()  # stop worker pools or a local Dask cluster
     result = write_outputs(run)
     manifest = {
         "pedopt": __version__,
@@ -411,6 +429,7 @@ def execute(run: Run) -> RunResult:
         "profile": run.settings.profile,
         "seed": run.settings.seed,
         "jobs": run.evaluator.jobs,
+        "parallel": run.evaluator.parallel_summary(),
         "evaluations": run.evaluator.n_evaluated,
         "doe_evaluations": len(run.doe_state.X) if run.doe_state is not None else 0,
         "generations": run.history[-1]["generation"] if run.history else 0,

@@ -1,23 +1,37 @@
 """The evaluation layer: designs in, objectives and per-configuration metrics out.
 
 Each call simulates the uncached designs for every configuration, in chunks of
-the batched simulator sent to joblib workers (``jobs > 1``). A design's result
-does not depend on the batch it ran in, so any chunking and any worker count
-give identical numbers. Results are memoised by the exact design vector, which
-also lets NSGA-II take the DOE designs as already evaluated.
+the batched simulator: in this process, in local loky processes (``jobs > 1``)
+or on a Dask cluster (``scheduler``); :mod:`pedopt.parallel` holds the backends
+and the rule that sizes the chunks (per-task overhead under 10% of the task's
+simulation time). A design's result does not depend on the batch it ran in, so
+any chunking, backend and worker count give bitwise identical numbers. Results
+are memoised by the exact design vector, which also lets NSGA-II take the DOE
+designs as already evaluated.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pandas as pd
-from joblib import Parallel, delayed
 
 from pedopt.corridors import Corridor
 from pedopt.model.space import ParameterSpace
 from pedopt.objectives import ObjectiveSettings, combine, configuration_metrics
+from pedopt.parallel import (
+    DEFAULT_PER_DESIGN_S,
+    MAX_OVERHEAD,
+    Backend,
+    check_backend,
+    measure_overhead,
+    open_backend,
+    plan_chunks,
+    timed,
+)
 from pedopt.sim.rig import Rig
 from pedopt.sim.simulate import SimOptions, simulate
 from pedopt.study import Study
@@ -56,57 +70,162 @@ def chunk_bounds(n: int, n_chunks: int) -> list[tuple[int, int]]:
 
 @dataclass
 class Evaluator:
-    """Scores designs of one study; remembers every design it has evaluated."""
+    """Scores designs of one study; remembers every design it has evaluated.
+
+    ``jobs > 1`` runs the chunks in local loky processes, ``scheduler`` (``local:N``
+    or ``tcp://HOST:PORT``) on Dask; both are validated here, and the workers are
+    started on the first evaluation. ``chunk_size`` fixes the designs per task
+    (default: the adaptive rule of :mod:`pedopt.parallel`). ``dispatch`` records,
+    per call, the chunk sizes, wall and simulation time and the overhead fraction.
+    """
 
     study: Study
     settings: ObjectiveSettings
     options: dict[str, SimOptions]
     jobs: int = 1
+    scheduler: str | None = None
+    chunk_size: int | None = None
     log_X: list[np.ndarray] = field(default_factory=list)
     log_F: list[np.ndarray] = field(default_factory=list)
     log_metrics: list[pd.DataFrame] = field(default_factory=list)
+    dispatch: list[dict[str, Any]] = field(default_factory=list)
     _cache: dict[bytes, int] = field(default_factory=dict)
+    _backend: Backend | None = field(default=None, init=False, repr=False)
+    _task_overhead_s: float | None = field(default=None, init=False, repr=False)
+    _per_design_s: float | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.jobs, int) and self.jobs >= 1):
-            raise ValueError(f"jobs = {self.jobs!r}; expected a positive integer")
+        check_backend(self.jobs, self.scheduler)
+        cs = self.chunk_size
+        if cs is not None and (isinstance(cs, bool) or not isinstance(cs, int) or cs < 1):
+            raise ValueError(f"chunk_size = {cs!r}; expected a positive integer or None (adaptive)")
 
     @property
     def n_evaluated(self) -> int:
         return len(self._cache)
 
+    # ---------------------------------------------------------------- workers
+    @property
+    def backend(self) -> Backend:
+        """The backend, started (and its per-task overhead measured) on first use."""
+        if self._backend is None:
+            backend = open_backend(self.jobs, self.scheduler)
+            try:
+                name = self.study.configurations[0]
+                # the payload of a real task: rig, space, options, ... and a typical chunk
+                X = np.repeat(self.study.space.lower[None, :], 8, axis=0)
+                self._task_overhead_s = measure_overhead(backend, self._task_args(name, X)[1:])
+            except BaseException:
+                backend.close()
+                raise
+            self._backend = backend
+        return self._backend
+
+    def close(self) -> None:
+        """Release the backend: the Dask client and any LocalCluster started for it.
+
+        loky's process pool belongs to joblib, which keeps it for reuse.
+        """
+        if self._backend is not None:
+            self._backend.close()
+            self._backend = None
+
+    def __enter__(self) -> Evaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a live Client or process pool does not travel; the next use starts a new one
+        state = self.__dict__.copy()
+        state["_backend"] = None
+        return state
+
+    def _task_args(self, name: str, X: np.ndarray) -> tuple[Any, ...]:
+        # simulate_chunk is looked up on each call, not bound at import, so tests can wrap it
+        return (
+            simulate_chunk,
+            self.study.rigs[name],
+            X,
+            self.study.space,
+            self.options[name],
+            self.study.corridors[name],
+            self.settings,
+            self.jobs > 1 or self.scheduler is not None,
+        )
+
+    def _bounds(self, n: int, backend: Backend) -> list[tuple[int, int]]:
+        if self.chunk_size is not None:
+            return [(a, min(a + self.chunk_size, n)) for a in range(0, n, self.chunk_size)]
+        if backend.in_process:
+            return [(0, n)]
+        k = plan_chunks(
+            n,
+            len(self.study.configurations),
+            backend.slots(),
+            self._task_overhead_s or 0.0,
+            self._per_design_s or DEFAULT_PER_DESIGN_S,
+        )
+        return chunk_bounds(n, k)
+
     def _simulate(self, X: np.ndarray) -> tuple[np.ndarray, pd.DataFrame]:
         names = self.study.configurations
-        tasks = []
-        bounds = chunk_bounds(len(X), self.jobs)
-        for name in names:
-            for a, b in bounds:
-                tasks.append((name, a, b))
-        call = [
-            delayed(simulate_chunk)(
-                self.study.rigs[name],
-                X[a:b],
-                self.study.space,
-                self.options[name],
-                self.study.corridors[name],
-                self.settings,
-                self.jobs > 1,
-            )
-            for name, a, b in tasks
-        ]
-        if self.jobs == 1:
-            outputs = [f(*args, **kw) for f, args, kw in call]
-        else:
-            outputs = Parallel(n_jobs=self.jobs, backend="loky")(call)
+        backend = self.backend
+        bounds = self._bounds(len(X), backend)
+        tasks = [(name, a, b) for name in names for a, b in bounds]
+        calls = [self._task_args(name, X[a:b]) for name, a, b in tasks]
+        slots = backend.slots()
+        t0 = time.perf_counter()
+        outputs = backend.map(timed, calls)
+        wall = time.perf_counter() - t0
         per_config: dict[str, dict[str, np.ndarray]] = {
             n: {k: np.empty(len(X)) for k in METRICS} for n in names
         }
-        for (name, a, b), out in zip(tasks, outputs, strict=True):
+        for (name, a, b), (out, _) in zip(tasks, outputs, strict=True):
             for k in METRICS:
                 per_config[name][k][a:b] = out[k]
+        self._record(tasks, [s for _, s in outputs], wall, slots)
         F = combine(per_config)
         columns = {f"{n}_{k}": per_config[n][k] for n in names for k in METRICS}
         return F, pd.DataFrame(columns)
+
+    def _record(
+        self, tasks: list[tuple[str, int, int]], seconds: list[float], wall: float, slots: int
+    ) -> None:
+        sizes = np.array([b - a for _, a, b in tasks])
+        compute = float(sum(seconds))
+        # median: the first task in a fresh worker also pays imports and numba cache loading
+        self._per_design_s = float(np.median(np.asarray(seconds) / sizes))
+        busy = wall * min(slots, len(tasks))
+        self.dispatch.append(
+            {
+                "designs": int(sizes.sum() // len(self.study.configurations)),
+                "tasks": len(tasks),
+                "chunk_min": int(sizes.min()),
+                "chunk_max": int(sizes.max()),
+                "wall_s": round(wall, 6),
+                "simulate_s": round(compute, 6),
+                # worker-slot time not spent simulating: dispatch, transfer, idle tail
+                "overhead_fraction": round(max(0.0, 1.0 - compute / busy), 4) if busy else 0.0,
+            }
+        )
+
+    def parallel_summary(self) -> dict[str, Any]:
+        """Backend, measured per-task overhead and the chunking of every call (manifest)."""
+        if self._backend is not None:
+            info = self._backend.describe()
+        elif self.scheduler is not None:
+            info = {"backend": "dask", "scheduler": self.scheduler}
+        else:
+            info = {"backend": "loky" if self.jobs > 1 else "serial", "workers": self.jobs}
+        return info | {
+            "chunking": "adaptive" if self.chunk_size is None else f"fixed {self.chunk_size}",
+            "max_overhead_fraction": MAX_OVERHEAD,
+            "task_overhead_s": self._task_overhead_s,
+            "per_design_s": self._per_design_s,
+            "calls": self.dispatch,
+        }
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, pd.DataFrame]:
         """Objectives (N, 2) and per-configuration metrics of designs X (N, n_var)."""
