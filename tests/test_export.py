@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import xml.etree.ElementTree as ET
@@ -12,42 +11,21 @@ import jsonschema
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import make_quick_run
 
 from pedopt import cli, export, injury
-from pedopt.optimise.driver import Progress, execute, start_run
-from pedopt.optimise.settings import load_settings
 from pedopt.sim.simulate import simulate
 
 
 @pytest.fixture(scope="module")
 def leg_run(tmp_path_factory) -> Path:
-    run = start_run(
-        "leg",
-        load_settings("quick"),
-        out_dir=tmp_path_factory.mktemp("export") / "leg",
-        progress=Progress(False),
-    )
-    execute(run)
-    return run.dir
+    return make_quick_run(tmp_path_factory.mktemp("export"), "leg")
 
 
 @pytest.fixture(scope="module")
 def leg_json(leg_run) -> dict:
     path = export.export_design(leg_run, fmt="json")
     return json.loads(path.read_text())
-
-
-def run_cli(monkeypatch, argv: list[str]) -> int:
-    """cli.main with the new commands registered whether or not cli.py wires them yet."""
-    from pedopt import report
-
-    parser = cli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    for name, module in (("injury", injury), ("export", export), ("report", report)):
-        if name not in sub.choices:
-            module.register_cli(sub)
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
-    return cli.main(argv)
 
 
 def test_json_export_validates_against_the_shipped_schema(leg_run, leg_json):
@@ -150,9 +128,7 @@ def _parse_with_comments(text: str) -> tuple[ET.Element, str]:
 
 def test_madymo_xml_round_trips_the_json_tables(leg_run, leg_json, tmp_path, monkeypatch):
     out = tmp_path / "leg.xml"
-    assert (
-        run_cli(monkeypatch, ["export", str(leg_run), "--format", "madymo", "--out", str(out)]) == 0
-    )
+    assert cli.main(["export", str(leg_run), "--format", "madymo", "--out", str(out)]) == 0
     text = out.read_text()
     root, header = _parse_with_comments(text)
     functions = root.findall("FUNCTION.XY")
@@ -209,6 +185,6 @@ def test_export_errors_are_one_clear_message(leg_run, tmp_path, monkeypatch, cap
     with pytest.raises(ValueError, match=r"no selected design"):
         export.export_design(copy)
     argv = ["export", str(leg_run), "--segment", "thigh", "--format", "json"]
-    assert run_cli(monkeypatch, argv) == 2
+    assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("pedopt: error: ") and "'leg' run" in err and err.count("\n") == 1

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import shutil
@@ -11,46 +10,23 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import make_quick_run
 
 from pedopt import cli, injury
 from pedopt.corridors import load_corridors
-from pedopt.optimise.driver import Progress, execute, start_run
-from pedopt.optimise.settings import load_settings
 
 REPO = Path(__file__).resolve().parent.parent
 SHIPPED_CURVES = REPO / "corridors" / "risk_curves.toml"
 
 
-def make_run(root: Path, segment: str) -> Path:
-    run = start_run(
-        segment, load_settings("quick"), out_dir=root / segment, progress=Progress(False)
-    )
-    execute(run)
-    return run.dir
-
-
 @pytest.fixture(scope="module")
 def leg_run(tmp_path_factory) -> Path:
-    return make_run(tmp_path_factory.mktemp("injury"), "leg")
+    return make_quick_run(tmp_path_factory.mktemp("injury"), "leg")
 
 
 @pytest.fixture(scope="module")
 def thigh_run(tmp_path_factory) -> Path:
-    return make_run(tmp_path_factory.mktemp("injury"), "thigh")
-
-
-def run_cli(monkeypatch, argv: list[str]) -> int:
-    """cli.main with the injury/export/report commands registered whether or not cli.py
-    already wires them (the lead adds them to build_parser)."""
-    from pedopt import export, report
-
-    parser = cli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    for name, module in (("injury", injury), ("export", export), ("report", report)):
-        if name not in sub.choices:
-            module.register_cli(sub)
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
-    return cli.main(argv)
+    return make_quick_run(tmp_path_factory.mktemp("injury"), "thigh")
 
 
 # --------------------------------------------------------------------------- risk curves
@@ -255,14 +231,14 @@ def test_design_all_runs_every_pareto_design_in_one_batch(thigh_run, monkeypatch
     assert sorted(set(result.frame["eval"])) == sorted(pareto["eval"])
     chosen = result.frame[result.frame["selected"]]
     assert set(chosen["eval"]) == {run.selected_eval} and len(chosen) == 2
-    assert run_cli(monkeypatch, ["injury", str(thigh_run), "--design", "all"]) == 0
+    assert cli.main(["injury", str(thigh_run), "--design", "all"]) == 0
     out = capsys.readouterr().out
     assert "492" in out and "280" in out and "thigh_mid_span" in out
     assert len(pd.read_csv(thigh_run / "injury.csv")) == 2 * len(pareto)
 
 
 def test_cli_selected_prints_paper_values(leg_run, monkeypatch, capsys):
-    assert run_cli(monkeypatch, ["injury", str(leg_run)]) == 0
+    assert cli.main(["injury", str(leg_run)]) == 0
     captured = capsys.readouterr()
     for value in ("131", "344", "177"):
         assert value in captured.out
@@ -284,6 +260,6 @@ def test_errors_are_one_clear_message(leg_run, tmp_path, monkeypatch, capsys):
     (copy / "selected.json").unlink()
     with pytest.raises(ValueError, match=r"has no selected design \(selected.json missing\)"):
         injury.injury_moments(copy)
-    assert run_cli(monkeypatch, ["injury", str(copy)]) == 2
+    assert cli.main(["injury", str(copy)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("pedopt: error: ") and "selected.json missing" in err

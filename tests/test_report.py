@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import base64
 import dataclasses
 import re
@@ -11,35 +10,16 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+from conftest import make_quick_run
 
-from pedopt import cli, export, injury, report
-from pedopt.optimise.driver import Progress, execute, start_run
-from pedopt.optimise.settings import load_settings
+from pedopt import cli, injury, report
 
 VOID = {"meta", "img", "br", "hr", "link", "input"}
 
 
 @pytest.fixture(scope="module")
 def leg_run(tmp_path_factory) -> Path:
-    run = start_run(
-        "leg",
-        load_settings("quick"),
-        out_dir=tmp_path_factory.mktemp("report") / "leg",
-        progress=Progress(False),
-    )
-    execute(run)
-    return run.dir
-
-
-def run_cli(monkeypatch, argv: list[str]) -> int:
-    """cli.main with the new commands registered whether or not cli.py wires them yet."""
-    parser = cli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    for name, module in (("injury", injury), ("export", export), ("report", report)):
-        if name not in sub.choices:
-            module.register_cli(sub)
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
-    return cli.main(argv)
+    return make_quick_run(tmp_path_factory.mktemp("report"), "leg")
 
 
 class Nesting(HTMLParser):
@@ -69,7 +49,7 @@ class Nesting(HTMLParser):
 
 def test_report_is_one_self_contained_html_file(leg_run, monkeypatch, capsys):
     assert not (leg_run / "injury.csv").exists()
-    assert run_cli(monkeypatch, ["report", str(leg_run)]) == 0
+    assert cli.main(["report", str(leg_run)]) == 0
     path = leg_run / "report.html"
     assert f"wrote {path}" in capsys.readouterr().out
     text = path.read_text(encoding="utf-8")
@@ -106,7 +86,7 @@ def test_report_out_option_and_errors(leg_run, tmp_path, monkeypatch, capsys):
     assert report.write_report(leg_run, out) == out and out.is_file()
     with pytest.raises(ValueError, match=r"expected a file name ending in \.html"):
         report.write_report(leg_run, tmp_path / "report.pdf")
-    assert run_cli(monkeypatch, ["report", str(tmp_path)]) == 2
+    assert cli.main(["report", str(tmp_path)]) == 2
     assert "not a pedopt run directory" in capsys.readouterr().err
 
 
