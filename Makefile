@@ -36,7 +36,7 @@ optimise-thigh: $(STAMP)
 	$(BIN)/pedopt optimise thigh $(RUNARGS)
 
 bench: $(STAMP)
-	$(BIN)/pedopt bench
+	$(BIN)/pedopt bench --all
 
 clean:
 	rm -rf $(VENV) build *.egg-info
