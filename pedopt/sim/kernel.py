@@ -184,8 +184,11 @@ if numba is not None:
             dw = parent[b, 1] + rw - ram_w
             dist = math.sqrt(du * du + dw * dw)
             pen = radius - dist
-            if pen > max_pen:
-                max_pen = pen
+            depth = pen
+            if dw <= 0.0 and abs(du) < radius:  # the ram axis has passed this facet
+                depth = radius + dist
+            if depth > max_pen:
+                max_pen = depth
             if pen > 0.0:
                 mag = _facet_force(pen, sx, sy, 3, area)
                 fu = mag / dist * du

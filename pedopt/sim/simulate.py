@@ -212,44 +212,64 @@ def _chain(q: np.ndarray, link2: np.ndarray, link3: np.ndarray):
 def _equilibrium(p_rig: Rig, r_xs, r_ys, cg_local, link2, link3, roller_local, gravity):
     """Initial coordinates: the specimen at rest on its plates under its own weight.
 
-    Support reactions and joint moments follow from the statics of the levelled
-    specimen; joint angles from inverting the (monotone) elastic characteristics.
+    Support reactions and joint moments follow from the statics of the specimen
+    (vertical reactions at the roller axles, weights at the CGs); joint angles from
+    inverting the (monotone) elastic characteristics. The statics are re-evaluated
+    in the sagged, turned pose a few times (fixed point from the levelled geometry,
+    each pass shrinks the error by ~ sag angle x lateral offset / length), so the
+    start is at rest to rounding rather than to ~0.5 % of the gravity moments.
     """
     n = r_xs.shape[0]
-    m = p_rig.body_mass
+    weight = p_rig.body_mass * gravity
     q = np.zeros((n, 6))
     q[:, 0:2] = p_rig.joint[0]
     if gravity == 0.0:
         return q
-    ua, ub = p_rig.support_u
-    ucg = p_rig.body_cg[:, 0]
-    weight = m.sum() * gravity
-    rb = np.sum(m * gravity * (ucg - ua)) / (ub - ua)
-    ra = weight - rb
-    moments = np.empty(3)
-    for k in range(3):
-        uj = p_rig.joint[k, 0]
-        moments[k] = ra * (uj - ua) - np.sum(m[: k + 1] * gravity * (uj - ucg[: k + 1]))
+    ua0, ub0 = p_rig.support_u
+    fraction = (p_rig.ram_u - ua0) / (ub0 - ua0)
     K = r_xs.shape[2]
     xs_t = np.moveaxis(r_ys, 2, 0)  # inverse function: swap the tables
     ys_t = np.moveaxis(r_xs, 2, 0)
-    phi = -forces.pwl_odd(np.broadcast_to(moments, (n, 3)), xs_t, ys_t, K)
-    theta = np.zeros((n, 4))
-    theta[:, 1:] = np.cumsum(phi, axis=1)
-    q[:, 2:6] = theta
-    # Turn and lower the sagged specimen rigidly so each roller sits on its plate with
-    # the static penetration of its own reaction (ra at the proximal, rb at the distal).
-    c, s, _, _, parent = _chain(q, link2, link3)
-    centre = parent[:, [0, 3]] + _rotate(roller_local, c[:, [0, 3]], s[:, [0, 3]])
-    target = p_rig.plate_w - p_rig.roller_radius + np.array([ra, rb]) / p_rig.plate_stiffness
-    du = centre[:, 1, 0] - centre[:, 0, 0]
-    dw = centre[:, 1, 1] - centre[:, 0, 1]
-    beta = np.arcsin((target[1] - target[0]) / np.hypot(du, dw)) - np.arctan2(dw, du)
-    cb, sb = np.cos(beta), np.sin(beta)
-    pivot = centre[:, 0]
-    q[:, 0:2] = pivot + _rotate(q[:, 0:2] - pivot, cb, sb)
-    q[:, 2:6] += beta[:, None]
-    q[:, 1] += target[0] - pivot[:, 1]
+    for _ in range(4):
+        c, s, _, _, parent = _chain(q, link2, link3)
+        ucg = parent[..., 0] + _rotate(cg_local, c, s)[..., 0]
+        rollers = parent[:, [0, 3]] + _rotate(roller_local, c[:, [0, 3]], s[:, [0, 3]])
+        ua, ub = rollers[:, 0, 0], rollers[:, 1, 0]
+        rb = np.sum(weight * (ucg - ua[:, None]), axis=1) / (ub - ua)
+        ra = weight.sum() - rb
+        uj = parent[:, 1:, 0]  # joint k is the parent point of body k + 1
+        moments = np.stack(
+            [
+                ra * (uj[:, k] - ua)
+                - np.sum(weight[: k + 1] * (uj[:, k, None] - ucg[:, : k + 1]), axis=1)
+                for k in range(3)
+            ],
+            axis=1,
+        )
+        phi = -forces.pwl_odd(moments, xs_t, ys_t, K)
+        q = np.zeros((n, 6))
+        q[:, 0:2] = p_rig.joint[0]
+        q[:, 3:6] = np.cumsum(phi, axis=1)
+        # Turn and lower the sagged specimen rigidly so each roller sits on its plate with
+        # the static penetration of its own reaction (ra at the proximal, rb at the distal).
+        c, s, _, _, parent = _chain(q, link2, link3)
+        centre = parent[:, [0, 3]] + _rotate(roller_local, c[:, [0, 3]], s[:, [0, 3]])
+        target = p_rig.plate_w - p_rig.roller_radius
+        target = target + np.stack([ra, rb], axis=1) / p_rig.plate_stiffness
+        du = centre[:, 1, 0] - centre[:, 0, 0]
+        dw = centre[:, 1, 1] - centre[:, 0, 1]
+        rise = target[:, 1] - target[:, 0]
+        beta = np.arcsin(rise / np.hypot(du, dw)) - np.arctan2(dw, du)
+        cb, sb = np.cos(beta), np.sin(beta)
+        pivot = centre[:, 0]
+        q[:, 0:2] = pivot + _rotate(q[:, 0:2] - pivot, cb, sb)
+        q[:, 2:6] += beta[:, None]
+        q[:, 1] += target[:, 0] - pivot[:, 1]
+        # Place it along the plates so the ram keeps its fraction of the (sag-changed)
+        # span, as a specimen is positioned under the ram; otherwise the whole span
+        # change would shift the ram toward the proximal support (breaks mirror symmetry).
+        span = np.sqrt(du**2 + dw**2 - rise**2)
+        q[:, 0] += p_rig.ram_u - fraction * span - pivot[:, 0]
     return q
 
 
@@ -398,7 +418,11 @@ def _forces_numpy(q, v, ram_w, p: Problem):
         forces.pwl_energy(np.maximum(pen, 0.0), p.s_xs.T[:, :, None], p.s_ys.T[:, :, None], 3),
         axis=1,
     )
-    max_pen = pen.max(axis=1)
+    # Depth of the deepest facet for the divergence check: a facet the ram axis has
+    # passed (behind it, within its width) counts as deeper than the ram radius, so a
+    # ram that went through the skin is caught (pen = radius - dist never exceeds it).
+    through = (d[..., 1] <= 0.0) & (np.abs(d[..., 0]) < rig.ram_radius)
+    max_pen = np.where(through, rig.ram_radius + dist, pen).max(axis=1)
 
     # Roller-plate contacts.
     rb = rig.roller_body
@@ -607,7 +631,10 @@ def simulate(rig: Rig, chars: Characteristics, options: SimOptions) -> Simulatio
         from pedopt.sim import kernel
 
         return kernel.run(problem, _allocate(problem))
-    return _run_numpy(problem)
+    # A design whose numbers overflow is flagged DIVERGED by the finiteness checks (as
+    # in the kernel); its floating-point warnings must not abort the batch (-W error).
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return _run_numpy(problem)
 
 
 __all__ = [
