@@ -21,22 +21,39 @@ except ImportError:  # pragma: no cover
 
 
 @_jitable
+def pwl_slopes(xs, ys, n):
+    """Segment slopes of the table (K, ...): computed once per design, not per step."""
+    slopes = np.empty_like(xs)
+    x0 = 0.0 * xs[0]
+    y0 = 0.0 * ys[0]
+    for k in range(n):
+        slopes[k] = (ys[k] - y0) / (xs[k] - x0)
+        x0 = xs[k]
+        y0 = ys[k]
+    return slopes
+
+
+@_jitable
+def pwl_with_slopes(x, xs, slopes, n):
+    """:func:`pwl` from the table's abscissae and precomputed :func:`pwl_slopes`."""
+    acc = 0.0 * x
+    x0 = 0.0 * xs[0]
+    slope = 0.0 * x
+    for k in range(n):
+        slope = slopes[k]
+        acc = acc + slope * np.minimum(np.maximum(x - x0, 0.0), xs[k] - x0)
+        x0 = xs[k]
+    return acc + slope * np.maximum(x - x0, 0.0)
+
+
+@_jitable
 def pwl(x, xs, ys, n):
     """Piecewise-linear function through (0, 0) and (xs[k], ys[k]) for x >= 0.
 
     Written as a sum of clipped ramps, which needs no search and no branches;
     beyond the last point the last slope continues (as MADYMO extrapolates).
     """
-    acc = 0.0 * x
-    x0 = 0.0
-    y0 = 0.0
-    slope = 0.0 * x
-    for k in range(n):
-        slope = (ys[k] - y0) / (xs[k] - x0)
-        acc = acc + slope * np.minimum(np.maximum(x - x0, 0.0), xs[k] - x0)
-        x0 = xs[k]
-        y0 = ys[k]
-    return acc + slope * np.maximum(x - x0, 0.0)
+    return pwl_with_slopes(x, xs, pwl_slopes(xs, ys, n), n)
 
 
 @_jitable
@@ -64,6 +81,12 @@ def pwl_odd(x, xs, ys, n):
 
 
 @_jitable
+def pwl_odd_with_slopes(x, xs, slopes, n):
+    """:func:`pwl_odd` with precomputed slopes."""
+    return np.sign(x) * pwl_with_slopes(np.abs(x), xs, slopes, n)
+
+
+@_jitable
 def pwl_odd_energy(x, xs, ys, n):
     """Elastic energy of :func:`pwl_odd` at x."""
     return pwl_energy(np.abs(x), xs, ys, n)
@@ -86,15 +109,23 @@ def damping_torque(rate, c, rate_limit, exponent):
 
 
 @_jitable
-def restraint_torque(phi, phi_rate, xs, ys, n, c, rate_limit, exponent):
-    """Cardan restraint torque ``f_el(phi) + f_damp(phi_rate)`` (elastic, damping)."""
-    return pwl_odd(phi, xs, ys, n), damping_torque(phi_rate, c, rate_limit, exponent)
+def restraint_torque(phi, phi_rate, xs, slopes, n, c, rate_limit, exponent):
+    """Cardan restraint torque ``f_el(phi) + f_damp(phi_rate)`` (elastic, damping).
+
+    ``slopes`` are :func:`pwl_slopes` of the loading table (xs, ys).
+    """
+    return pwl_odd_with_slopes(phi, xs, slopes, n), damping_torque(
+        phi_rate, c, rate_limit, exponent
+    )
 
 
 @_jitable
-def facet_pressure_force(penetration, xs, ys, n, area):
-    """Normal force of one penetrated skin facet: stress(penetration) x facet area."""
-    return pwl(np.maximum(penetration, 0.0), xs, ys, n) * area
+def facet_pressure_force(penetration, xs, slopes, n, area):
+    """Normal force of one penetrated skin facet: stress(penetration) x facet area.
+
+    ``slopes`` are :func:`pwl_slopes` of the skin's stress-penetration table.
+    """
+    return pwl_with_slopes(np.maximum(penetration, 0.0), xs, slopes, n) * area
 
 
 @_jitable

@@ -28,43 +28,74 @@ def available() -> bool:
 
 
 if numba is not None:
-    _jit = numba.njit(cache=True, fastmath=False)
+    _jit = numba.njit(cache=True)
+    # inlined into the time loop: no call overhead, and the big state tuple is not copied
+    _inline = numba.njit(cache=True, inline="always")
     _pwl_energy = forces.pwl_energy
-    _pwl_odd = forces.pwl_odd
+    _pwl_odd = forces.pwl_odd_with_slopes
     _pwl_odd_energy = forces.pwl_odd_energy
     _damping_torque = forces.damping_torque
     _facet_force = forces.facet_pressure_force
     _plate_normal = forces.plate_normal_force
     _plate_friction = forces.plate_friction_force
 
-    @_jit
+    @_inline
     def _solve6(a, b, x):
-        """Solve the SPD 6x6 system a x = b by Cholesky (a is overwritten)."""
+        """Solve the SPD 6x6 system a x = b by Cholesky (a is overwritten).
+
+        The factor's diagonal is stored inverted, so the solve multiplies instead of
+        dividing; a non-positive pivot (only from a corrupted state) gives NaN, which
+        the divergence check then catches.
+        """
         n = 6
         for j in range(n):
             s = a[j, j]
             for k in range(j):
                 s -= a[j, k] * a[j, k]
-            d = math.sqrt(s) if s > 0.0 else math.nan
-            a[j, j] = d
+            inv = 1.0 / math.sqrt(s) if s > 0.0 else math.nan
+            a[j, j] = inv
             for i in range(j + 1, n):
                 s = a[i, j]
                 for k in range(j):
                     s -= a[i, k] * a[j, k]
-                a[i, j] = s / d
+                a[i, j] = s * inv
         for i in range(n):
             s = b[i]
             for k in range(i):
                 s -= a[i, k] * x[k]
-            x[i] = s / a[i, i]
+            x[i] = s * a[i, i]
         for i in range(n - 1, -1, -1):
             s = x[i]
             for k in range(i + 1, n):
                 s -= a[k, i] * x[k]
-            x[i] = s / a[i, i]
+            x[i] = s * a[i, i]
 
-    @_jit
-    def _evaluate(q, v, ram_w, c_):
+    @_inline
+    def _pose(q, v, link2, link3, cs, sn, parent, parent_vel):
+        """Fill body-angle cosines/sines and parent points/velocities; return world links."""
+        for b in range(4):
+            cs[b] = math.cos(q[2 + b])
+            sn[b] = math.sin(q[2 + b])
+        a2u = cs[1] * link2[0] - sn[1] * link2[1]
+        a2w = sn[1] * link2[0] + cs[1] * link2[1]
+        a3u = cs[2] * link3[0] - sn[2] * link3[1]
+        a3w = sn[2] * link3[0] + cs[2] * link3[1]
+        parent[0, 0] = parent[1, 0] = q[0]
+        parent[0, 1] = parent[1, 1] = q[1]
+        parent[2, 0] = q[0] + a2u
+        parent[2, 1] = q[1] + a2w
+        parent[3, 0] = parent[2, 0] + a3u
+        parent[3, 1] = parent[2, 1] + a3w
+        parent_vel[0, 0] = parent_vel[1, 0] = v[0]
+        parent_vel[0, 1] = parent_vel[1, 1] = v[1]
+        parent_vel[2, 0] = v[0] - v[3] * a2w
+        parent_vel[2, 1] = v[1] + v[3] * a2u
+        parent_vel[3, 0] = parent_vel[2, 0] - v[4] * a3w
+        parent_vel[3, 1] = parent_vel[2, 1] + v[4] * a3u
+        return a2u, a2w, a3u, a3w
+
+    @_inline
+    def _evaluate(q, v, ram_w, c_, record):
         """Accelerations and measurements at (q, v); mirrors ``_forces_numpy``."""
         (
             m,
@@ -103,27 +134,13 @@ if numba is not None:
             parent_vel,
             bf,
             bt,
+            cs,
+            sn,
+            r_slope,
+            s_slope,
         ) = c_
-        th = q[2:6]
         thd = v[2:6]
-        cs = np.cos(th)
-        sn = np.sin(th)
-        a2u = cs[1] * link2[0] - sn[1] * link2[1]
-        a2w = sn[1] * link2[0] + cs[1] * link2[1]
-        a3u = cs[2] * link3[0] - sn[2] * link3[1]
-        a3w = sn[2] * link3[0] + cs[2] * link3[1]
-        parent[0, 0] = parent[1, 0] = q[0]
-        parent[0, 1] = parent[1, 1] = q[1]
-        parent[2, 0] = q[0] + a2u
-        parent[2, 1] = q[1] + a2w
-        parent[3, 0] = parent[2, 0] + a3u
-        parent[3, 1] = parent[2, 1] + a3w
-        parent_vel[0, 0] = parent_vel[1, 0] = v[0]
-        parent_vel[0, 1] = parent_vel[1, 1] = v[1]
-        parent_vel[2, 0] = v[0] - thd[1] * a2w
-        parent_vel[2, 1] = v[1] + thd[1] * a2u
-        parent_vel[3, 0] = parent_vel[2, 0] - thd[2] * a3w
-        parent_vel[3, 1] = parent_vel[2, 1] + thd[2] * a3u
+        a2u, a2w, a3u, a3w = _pose(q, v, link2, link3, cs, sn, parent, parent_vel)
         arms[:, :, :] = 0.0
         for b in range(4):
             rcg[b, 0] = cs[b] * cg_local[b, 0] - sn[b] * cg_local[b, 1]
@@ -179,10 +196,15 @@ if numba is not None:
         for f in range(facet_local.shape[0]):
             b = facet_body[f]
             ru = cs[b] * facet_local[f, 0] - sn[b] * facet_local[f, 1]
-            rw = sn[b] * facet_local[f, 0] + cs[b] * facet_local[f, 1]
             du = parent[b, 0] + ru - ram_u
+            if du >= radius or du <= -radius:
+                continue  # beside the ram: cannot touch it or pass its axis
+            rw = sn[b] * facet_local[f, 0] + cs[b] * facet_local[f, 1]
             dw = parent[b, 1] + rw - ram_w
-            dist = math.sqrt(du * du + dw * dw)
+            d2 = du * du + dw * dw
+            if dw > 0.0 and d2 >= radius * radius:
+                continue  # clear of the ram: no force, and not past its axis
+            dist = math.sqrt(d2)
             pen = radius - dist
             depth = pen
             if dw <= 0.0 and abs(du) < radius:  # the ram axis has passed this facet
@@ -190,14 +212,16 @@ if numba is not None:
             if depth > max_pen:
                 max_pen = depth
             if pen > 0.0:
-                mag = _facet_force(pen, sx, sy, 3, area)
-                fu = mag / dist * du
-                fw = mag / dist * dw
+                mag = _facet_force(pen, sx, s_slope, 3, area)
+                scale = mag / dist
+                fu = scale * du
+                fw = scale * dw
                 bf[b, 0] += fu
                 bf[b, 1] += fw
                 bt[b] += ru * fw - rw * fu
                 ram_force += fw
-                skin_energy += area * _pwl_energy(pen, sx, sy, 3)
+                if record:
+                    skin_energy += area * _pwl_energy(pen, sx, sy, 3)
 
         for i in range(2):
             b = 0 if i == 0 else 3
@@ -228,7 +252,7 @@ if numba is not None:
         for k in range(3):
             phi = q[3 + k] - q[2 + k]
             phid = v[3 + k] - v[2 + k]
-            el = _pwl_odd(phi, rx[k], ry[k], K)
+            el = _pwl_odd(phi, rx[k], r_slope[k], K)
             dm = _damping_torque(phid, damp[k], rate_limit[k], rate_exp)
             out[12 + k] = phi
             out[15 + k] = phid
@@ -255,6 +279,8 @@ if numba is not None:
         rate_limits,
         sxs,
         sys_,
+        rslopes,
+        sslopes,
         stops,
         m,
         inertia,
@@ -316,6 +342,8 @@ if numba is not None:
             rcg = np.zeros((4, 2))
             parent = np.zeros((4, 2))
             parent_vel = np.zeros((4, 2))
+            cs1 = np.zeros(4)
+            sn1 = np.zeros(4)
             c_ = (
                 m,
                 inertia,
@@ -353,7 +381,12 @@ if numba is not None:
                 parent_vel,
                 np.zeros((4, 2)),
                 np.zeros(4),
+                cs1,
+                sn1,
+                rslopes[i],
+                sslopes[i],
             )
+            prev_work = np.zeros(8)
             e_ram = 0.0
             e_damp = 0.0
             e_fric = 0.0
@@ -374,7 +407,22 @@ if numba is not None:
                 else:
                     travel = speed * t
                     vram = speed
-                _evaluate(q, v, ram_w0[i] + travel, c_)
+                _evaluate(q, v, ram_w0[i] + travel, c_, step % every == 0)
+                if step > 0:
+                    # work over the last step: its forces times the velocities it produced,
+                    # which are this pose's (the displacement the integrator took)
+                    e_ram += prev_work[0] * dt
+                    for k in range(3):
+                        e_damp += prev_work[1 + k] * out[15 + k] * dt
+                    e_fric -= (prev_work[4] * out[6] + prev_work[5] * out[7]) * dt
+                    e_plate += (prev_work[6] * out[10] + prev_work[7] * out[11]) * dt
+                prev_work[0] = out[24] * vram
+                for k in range(3):
+                    prev_work[1 + k] = out[21 + k]
+                prev_work[4] = out[4]
+                prev_work[5] = out[5]
+                prev_work[6] = out[0] - k_plate * max(out[8], 0.0)
+                prev_work[7] = out[1] - k_plate * max(out[9], 0.0)
                 if step == 0 and tare:
                     tare0 = out[0]
                     tare1 = out[1]
@@ -386,14 +434,17 @@ if numba is not None:
                     mom = r1 * out[3]
                 else:
                     mom = 0.5 * (r0 * out[2] + r1 * out[3])
+                # stored and kinetic energies are only reported at recorded samples
                 restraint_e = 0.0
-                for k in range(3):
-                    restraint_e += _pwl_odd_energy(out[12 + k], rxs[i, k], rys[i, k], K)
                 plate_e = 0.0
-                for j in range(2):
-                    pp = max(out[8 + j], 0.0)
-                    plate_e += 0.5 * k_plate * pp * pp
-                kin = _kinetic(q, v, m, inertia, cg_local, link2, link3)
+                kin = 0.0
+                if step % every == 0:
+                    for k in range(3):
+                        restraint_e += _pwl_odd_energy(out[12 + k], rxs[i, k], rys[i, k], K)
+                    for j in range(2):
+                        pp = max(out[8 + j], 0.0)
+                        plate_e += 0.5 * k_plate * pp * pp
+                    kin = _kinetic(v, m, inertia, cg_local, cs1, sn1, parent_vel)
                 if step == 0:
                     e0[0] = restraint_e
                     e0[1] = out[25]
@@ -453,17 +504,6 @@ if numba is not None:
                 for j in range(6):
                     vn[j] = v[j] + dt * acc[j]
                     qn[j] = q[j] + dt * vn[j]
-                slide0, rate0, slide1, rate1 = _roller_velocity(
-                    qn, vn, cg_local, link2, link3, roller_local
-                )
-                e_ram += out[24] * vram * dt
-                for k in range(3):
-                    e_damp += out[21 + k] * (vn[3 + k] - vn[2 + k]) * dt
-                e_fric -= (out[4] * slide0 + out[5] * slide1) * dt
-                e_plate += (
-                    (out[0] - k_plate * max(out[8], 0.0)) * rate0
-                    + (out[1] - k_plate * max(out[9], 0.0)) * rate1
-                ) * dt
                 bad = out[26] >= radius
                 for j in range(6):
                     if not (math.isfinite(qn[j]) and math.isfinite(vn[j])):
@@ -482,46 +522,16 @@ if numba is not None:
                     v[j] = vn[j]
 
     @_jit
-    def _kinetic(q, v, m, inertia, cg_local, link2, link3):
-        """Kinetic energy from the CG velocities (equals v' M v / 2)."""
-        th = q[2:6]
-        thd = v[2:6]
-        cs = np.cos(th)
-        sn = np.sin(th)
-        a2u = cs[1] * link2[0] - sn[1] * link2[1]
-        a2w = sn[1] * link2[0] + cs[1] * link2[1]
-        a3u = cs[2] * link3[0] - sn[2] * link3[1]
-        a3w = sn[2] * link3[0] + cs[2] * link3[1]
-        pvu = np.array([v[0], v[0], v[0] - thd[1] * a2w, v[0] - thd[1] * a2w - thd[2] * a3w])
-        pvw = np.array([v[1], v[1], v[1] + thd[1] * a2u, v[1] + thd[1] * a2u + thd[2] * a3u])
+    def _kinetic(v, m, inertia, cg_local, cs, sn, parent_vel):
+        """Kinetic energy from the CG velocities of the current pose (equals v' M v / 2)."""
         e = 0.0
         for b in range(4):
             ru = cs[b] * cg_local[b, 0] - sn[b] * cg_local[b, 1]
             rw = sn[b] * cg_local[b, 0] + cs[b] * cg_local[b, 1]
-            vu = pvu[b] - thd[b] * rw
-            vw = pvw[b] + thd[b] * ru
-            e += 0.5 * m[b] * (vu * vu + vw * vw) + 0.5 * inertia[b] * thd[b] * thd[b]
+            vu = parent_vel[b, 0] - v[2 + b] * rw
+            vw = parent_vel[b, 1] + v[2 + b] * ru
+            e += 0.5 * m[b] * (vu * vu + vw * vw) + 0.5 * inertia[b] * v[2 + b] * v[2 + b]
         return e
-
-    @_jit
-    def _roller_velocity(q, v, cg_local, link2, link3, roller_local):
-        th = q[2:6]
-        thd = v[2:6]
-        cs = np.cos(th)
-        sn = np.sin(th)
-        a2u = cs[1] * link2[0] - sn[1] * link2[1]
-        a2w = sn[1] * link2[0] + cs[1] * link2[1]
-        a3u = cs[2] * link3[0] - sn[2] * link3[1]
-        a3w = sn[2] * link3[0] + cs[2] * link3[1]
-        r0u = cs[0] * roller_local[0, 0] - sn[0] * roller_local[0, 1]
-        r0w = sn[0] * roller_local[0, 0] + cs[0] * roller_local[0, 1]
-        r1u = cs[3] * roller_local[1, 0] - sn[3] * roller_local[1, 1]
-        r1w = sn[3] * roller_local[1, 0] + cs[3] * roller_local[1, 1]
-        slide0 = v[0] - thd[0] * r0w
-        rate0 = v[1] + thd[0] * r0u
-        slide1 = v[0] - thd[1] * a2w - thd[2] * a3w - thd[3] * r1w
-        rate1 = v[1] + thd[1] * a2u + thd[2] * a3u + thd[3] * r1u
-        return slide0, rate0, slide1, rate1
 
 
 def run(p: Problem, res: SimulationResult) -> SimulationResult:
@@ -552,6 +562,8 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
         p.rate_limit,
         p.s_xs,
         p.s_ys,
+        p.r_slopes,
+        p.s_slopes,
         p.stop_moment,
         rig.body_mass,
         rig.body_inertia,

@@ -157,6 +157,8 @@ class Problem:
     rate_limit: np.ndarray  # (N, 3)
     s_xs: np.ndarray  # (N, 3)
     s_ys: np.ndarray
+    r_slopes: np.ndarray  # (N, 3, K) segment slopes of the restraint tables
+    s_slopes: np.ndarray  # (N, 3) segment slopes of the skin tables
     stop_moment: np.ndarray  # (N,) inf when unused
     cg_local: np.ndarray  # (4, 2) from parent point
     link2: np.ndarray  # (2,) joint 1 -> joint 2
@@ -289,6 +291,7 @@ def prepare(rig: Rig, chars: Characteristics, options: SimOptions) -> Problem:
     gravity = rig.gravity if options.gravity else 0.0
     r_xs = np.ascontiguousarray(chars.restraint_angle, dtype=float)
     r_ys = np.ascontiguousarray(chars.restraint_moment, dtype=float)
+    K = r_xs.shape[2]
     q0 = _equilibrium(rig, r_xs, r_ys, cg_local, link2, link3, roller_local, gravity)
 
     # Ram axis starts where it just touches the nearest facet (first contact at t = 0).
@@ -308,6 +311,12 @@ def prepare(rig: Rig, chars: Characteristics, options: SimOptions) -> Problem:
         return np.ascontiguousarray(arr)
 
     stop = np.inf if options.stop_moment is None else options.stop_moment
+    # an absurd table may overflow its slopes; that design then diverges and is flagged
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        r_slopes = np.moveaxis(
+            forces.pwl_slopes(np.moveaxis(r_xs, 2, 0), np.moveaxis(r_ys, 2, 0), K), 0, 2
+        )
+        s_slopes = forces.pwl_slopes(chars.skin_penetration.T, chars.skin_stress.T, 3).T
     return Problem(
         rig=rig,
         options=options,
@@ -322,6 +331,8 @@ def prepare(rig: Rig, chars: Characteristics, options: SimOptions) -> Problem:
         rate_limit=per_design(options.rate_limit, (n, 3)),
         s_xs=np.ascontiguousarray(chars.skin_penetration, dtype=float),
         s_ys=np.ascontiguousarray(chars.skin_stress, dtype=float),
+        r_slopes=np.ascontiguousarray(r_slopes),
+        s_slopes=np.ascontiguousarray(s_slopes),
         stop_moment=per_design(stop, (n,)),
         cg_local=cg_local,
         link2=link2,
@@ -408,7 +419,7 @@ def _forces_numpy(q, v, ram_w, p: Problem):
     dist = np.sqrt(np.sum(d * d, axis=-1))
     pen = rig.ram_radius - dist
     mag = forces.facet_pressure_force(
-        pen, p.s_xs.T[:, :, None], p.s_ys.T[:, :, None], 3, rig.facet_area
+        pen, p.s_xs.T[:, :, None], p.s_slopes.T[:, :, None], 3, rig.facet_area
     )
     f_facet = (mag / dist)[..., None] * d
     onehot = (fb[:, None] == np.arange(4)[None, :]).astype(float)
@@ -447,7 +458,7 @@ def _forces_numpy(q, v, ram_w, p: Problem):
         phi,
         phi_dot,
         np.moveaxis(p.r_xs, 2, 0),
-        np.moveaxis(p.r_ys, 2, 0),
+        np.moveaxis(p.r_slopes, 2, 0),
         K,
         p.damping,
         p.rate_limit,
