@@ -28,9 +28,11 @@ def available() -> bool:
 
 
 if numba is not None:
-    _jit = numba.njit(cache=True)
+    # numpy error model: a division by zero gives inf/NaN (caught by the divergence
+    # checks) instead of a per-division Python exception check
+    _jit = numba.njit(cache=True, error_model="numpy")
     # inlined into the time loop: no call overhead, and the big state tuple is not copied
-    _inline = numba.njit(cache=True, inline="always")
+    _inline = numba.njit(cache=True, inline="always", error_model="numpy")
     _pwl_energy = forces.pwl_energy
     _pwl_odd = forces.pwl_odd_with_slopes
     _pwl_odd_energy = forces.pwl_odd_energy
@@ -269,7 +271,7 @@ if numba is not None:
         out[27] = wsum
         _solve6(mm, gen, acc)
 
-    @numba.njit(cache=True, parallel=True)
+    @numba.njit(cache=True, parallel=True, error_model="numpy")
     def _run(
         q0,
         ram_w0,
