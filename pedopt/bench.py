@@ -233,6 +233,14 @@ def run_bench(
                 f"{row['batch']:6d} {row['median_s']:10.4f} {row['designs_per_s']:10.1f} "
                 f"{row['speedup_vs_batch1']:10.1f}"
             )
+    ref = simulator_throughput("leg_mid_span", repeats=1, engine="numpy")
+    record["numpy_reference"] = ref
+    print("\nleg_mid_span, numpy reference engine (vectorised over the batch), one run:")
+    for row in ref["results"]:
+        print(
+            f"{row['batch']:6d} {row['median_s']:10.4f} {row['designs_per_s']:10.1f} "
+            f"{row['speedup_vs_batch1']:10.1f}"
+        )
     pb = paper_budget(engine=engine)
     record["paper_budget"] = pb
     print(

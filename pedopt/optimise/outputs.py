@@ -67,6 +67,8 @@ def _plot_pareto(run: Run, evals: pd.DataFrame, front: pd.DataFrame, chosen: int
     ax.set_xlabel("f1: mean normalised RMS moment error")
     ax.set_ylabel("f2: mean |dynamic/static ratio - target|")
     ax.set_xscale("log")
+    # f2 spans from ~0 on the front to large values off it: linear near 0, log beyond
+    ax.set_yscale("symlog", linthresh=0.01)
     ax.set_title(f"{run.study.segment}: Pareto front ({len(front)} designs)")
     ax.legend(fontsize=8)
     fig.tight_layout()
