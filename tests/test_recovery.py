@@ -20,11 +20,10 @@ from pedopt.study import load_study
 
 
 def _recovery_settings():
+    # the default DOE and population; fewer generations than a full calibration
     table = load_settings("default").to_dict()
     table.pop("profile")
-    table["doe"].update(n_initial=120, batch_size=40, budget=160)
-    table["nsga2"].update(pop_size=100, n_offsprings=100)
-    table["termination"].update(max_generations=40, max_evaluations=4500)
+    table["termination"].update(max_generations=60, max_evaluations=8000)
     return settings_from_dict(table, "recovery", "test_recovery")
 
 
