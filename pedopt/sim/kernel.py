@@ -106,7 +106,7 @@ if numba is not None:
             link2,
             link3,
             facet_local,
-            facet_body,
+            facet_range,
             roller_local,
             ram_u,
             radius,
@@ -195,35 +195,44 @@ if numba is not None:
         ram_force = 0.0
         skin_energy = 0.0
         max_pen = -math.inf
-        for f in range(facet_local.shape[0]):
-            b = facet_body[f]
-            ru = cs[b] * facet_local[f, 0] - sn[b] * facet_local[f, 1]
-            du = parent[b, 0] + ru - ram_u
-            if du >= radius or du <= -radius:
-                continue  # beside the ram: cannot touch it or pass its axis
-            rw = sn[b] * facet_local[f, 0] + cs[b] * facet_local[f, 1]
-            dw = parent[b, 1] + rw - ram_w
-            d2 = du * du + dw * dw
-            if dw > 0.0 and d2 >= radius * radius:
-                continue  # clear of the ram: no force, and not past its axis
-            dist = math.sqrt(d2)
-            pen = radius - dist
-            depth = pen
-            if dw <= 0.0 and abs(du) < radius:  # the ram axis has passed this facet
-                depth = radius + dist
-            if depth > max_pen:
-                max_pen = depth
-            if pen > 0.0:
-                mag = _facet_force(pen, sx, s_slope, 3, area)
-                scale = mag / dist
-                fu = scale * du
-                fw = scale * dw
-                bf[b, 0] += fu
-                bf[b, 1] += fw
-                bt[b] += ru * fw - rw * fu
-                ram_force += fw
-                if record:
-                    skin_energy += area * _pwl_energy(pen, sx, sy, 3)
+        # facets are stored body by body: facet_range[b]:facet_range[b + 1] are body b's
+        for b in range(4):
+            c = cs[b]
+            sb = sn[b]
+            pu = parent[b, 0] - ram_u
+            pw = parent[b, 1] - ram_w
+            fbu = 0.0
+            fbw = 0.0
+            tb = 0.0
+            for f in range(facet_range[b], facet_range[b + 1]):
+                ru = c * facet_local[f, 0] - sb * facet_local[f, 1]
+                du = pu + ru
+                if du >= radius or du <= -radius:
+                    continue  # beside the ram: cannot touch it or pass its axis
+                rw = sb * facet_local[f, 0] + c * facet_local[f, 1]
+                dw = pw + rw
+                d2 = du * du + dw * dw
+                if dw > 0.0 and d2 >= radius * radius:
+                    continue  # clear of the ram: no force, and not past its axis
+                dist = math.sqrt(d2)
+                pen = radius - dist
+                depth = radius + dist if dw <= 0.0 else pen  # past the ram axis: through
+                if depth > max_pen:
+                    max_pen = depth
+                if pen > 0.0:
+                    mag = _facet_force(pen, sx, s_slope, 3, area)
+                    scale = mag / dist
+                    fu = scale * du
+                    fw = scale * dw
+                    fbu += fu
+                    fbw += fw
+                    tb += ru * fw - rw * fu
+                    if record:
+                        skin_energy += area * _pwl_energy(pen, sx, sy, 3)
+            bf[b, 0] += fbu
+            bf[b, 1] += fbw
+            bt[b] += tb
+            ram_force += fbw
 
         for i in range(2):
             b = 0 if i == 0 else 3
@@ -290,7 +299,7 @@ if numba is not None:
         link2,
         link3,
         facet_local,
-        facet_body,
+        facet_range,
         roller_local,
         consts,
         n_steps,
@@ -353,7 +362,7 @@ if numba is not None:
                 link2,
                 link3,
                 facet_local,
-                facet_body,
+                facet_range,
                 roller_local,
                 ram_u,
                 radius,
@@ -541,6 +550,8 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
     rig = p.rig
     o = p.options
     stop_out = np.full((p.q0.shape[0], 9), np.nan)
+    if np.any(np.diff(rig.facet_body) < 0):
+        raise ValueError("rig facets must be grouped by body (facet_body sorted) for the kernel")
     consts = (
         float(rig.ram_u),
         float(rig.ram_radius),
@@ -573,7 +584,8 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
         p.link2,
         p.link3,
         np.ascontiguousarray(p.facet_local),
-        rig.facet_body,
+        # facet_body sorted: hand the kernel each body's [start, end) facet range
+        np.searchsorted(rig.facet_body, np.arange(5)).astype(np.int64),
         np.ascontiguousarray(p.roller_local),
         consts,
         p.n_steps,
