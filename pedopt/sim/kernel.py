@@ -130,7 +130,7 @@ if numba is not None:
             mm,
             gen,
             acc,
-            arms,
+            theta_diag,
             rcg,
             parent,
             parent_vel,
@@ -143,54 +143,70 @@ if numba is not None:
         ) = c_
         thd = v[2:6]
         a2u, a2w, a3u, a3w = _pose(q, v, link2, link3, cs, sn, parent, parent_vel)
-        arms[:, :, :] = 0.0
         for b in range(4):
             rcg[b, 0] = cs[b] * cg_local[b, 0] - sn[b] * cg_local[b, 1]
             rcg[b, 1] = sn[b] * cg_local[b, 0] + cs[b] * cg_local[b, 1]
-            arms[b, b, 0] = rcg[b, 0]
-            arms[b, b, 1] = rcg[b, 1]
-        for b in (2, 3):
-            arms[b, 1, 0] = a2u
-            arms[b, 1, 1] = a2w
-        arms[3, 2, 0] = a3u
-        arms[3, 2, 1] = a3w
 
-        mm[:, :] = 0.0
-        mtot = 0.0
-        for b in range(4):
-            mtot += m[b]
+        # Mass matrix from the chain's sparsity: body b's CG depends on its own angle
+        # and on the links of the bodies before it (a2 for bodies 2-3, a3 for body 3).
+        # Link and CG-arm lengths do not change, so the diagonal is constant.
+        m0, m1, m2, m3 = m[0], m[1], m[2], m[3]
+        mtot = m0 + m1 + m2 + m3
+        m23 = m2 + m3
         mm[0, 0] = mtot
         mm[1, 1] = mtot
-        for j in range(4):
-            cu = 0.0
-            cw = 0.0
-            for b in range(4):
-                cu += m[b] * -arms[b, j, 1]
-                cw += m[b] * arms[b, j, 0]
-            mm[0, 2 + j] = mm[2 + j, 0] = cu
-            mm[1, 2 + j] = mm[2 + j, 1] = cw
-            for k in range(j, 4):
-                s = 0.0
-                for b in range(4):
-                    s += m[b] * (arms[b, j, 0] * arms[b, k, 0] + arms[b, j, 1] * arms[b, k, 1])
-                if j == k:
-                    s += inertia[j]
-                mm[2 + j, 2 + k] = mm[2 + k, 2 + j] = s
+        mm[0, 1] = mm[1, 0] = 0.0
+        # u, w rows: sum over bodies of m_b * perp(arm of theta_j)
+        cu0, cw0 = -m0 * rcg[0, 1], m0 * rcg[0, 0]
+        cu1, cw1 = -(m1 * rcg[1, 1] + m23 * a2w), m1 * rcg[1, 0] + m23 * a2u
+        cu2, cw2 = -(m2 * rcg[2, 1] + m3 * a3w), m2 * rcg[2, 0] + m3 * a3u
+        cu3, cw3 = -m3 * rcg[3, 1], m3 * rcg[3, 0]
+        mm[0, 2] = mm[2, 0] = cu0
+        mm[1, 2] = mm[2, 1] = cw0
+        mm[0, 3] = mm[3, 0] = cu1
+        mm[1, 3] = mm[3, 1] = cw1
+        mm[0, 4] = mm[4, 0] = cu2
+        mm[1, 4] = mm[4, 1] = cw2
+        mm[0, 5] = mm[5, 0] = cu3
+        mm[1, 5] = mm[5, 1] = cw3
+        mm[2, 2] = theta_diag[0]
+        mm[3, 3] = theta_diag[1]
+        mm[4, 4] = theta_diag[2]
+        mm[5, 5] = theta_diag[3]
+        mm[2, 3] = mm[3, 2] = 0.0
+        mm[2, 4] = mm[4, 2] = 0.0
+        mm[2, 5] = mm[5, 2] = 0.0
+        m12 = m2 * (a2u * rcg[2, 0] + a2w * rcg[2, 1]) + m3 * (a2u * a3u + a2w * a3w)
+        mm[3, 4] = mm[4, 3] = m12
+        mm[3, 5] = mm[5, 3] = m3 * (a2u * rcg[3, 0] + a2w * rcg[3, 1])
+        mm[4, 5] = mm[5, 4] = m3 * (a3u * rcg[3, 0] + a3w * rcg[3, 1])
 
-        bf[:, :] = 0.0
-        bt[:] = 0.0
+        # centrifugal (velocity-product) inertial force at each CG, plus gravity
+        w0 = thd[0] * thd[0]
+        w1 = thd[1] * thd[1]
+        w2 = thd[2] * thd[2]
+        w3 = thd[3] * thd[3]
+        cen_u0 = w0 * rcg[0, 0]
+        cen_w0 = w0 * rcg[0, 1]
+        cen_u1 = w1 * rcg[1, 0]
+        cen_w1 = w1 * rcg[1, 1]
+        cen_u2 = w1 * a2u + w2 * rcg[2, 0]
+        cen_w2 = w1 * a2w + w2 * rcg[2, 1]
+        cen_u3 = w1 * a2u + w2 * a3u + w3 * rcg[3, 0]
+        cen_w3 = w1 * a2w + w2 * a3w + w3 * rcg[3, 1]
         for b in range(4):
-            cu = 0.0
-            cw = 0.0
-            for j in range(4):
-                cu -= thd[j] * thd[j] * arms[b, j, 0]
-                cw -= thd[j] * thd[j] * arms[b, j, 1]
-            # centrifugal (velocity-product) inertial force, plus gravity
-            fu = -m[b] * cu
-            fw = -m[b] * cw + m[b] * gravity
-            bf[b, 0] += fu
-            bf[b, 1] += fw
-            bt[b] += rcg[b, 0] * fw - rcg[b, 1] * fu
+            if b == 0:
+                fu, fw = m0 * cen_u0, m0 * cen_w0
+            elif b == 1:
+                fu, fw = m1 * cen_u1, m1 * cen_w1
+            elif b == 2:
+                fu, fw = m2 * cen_u2, m2 * cen_w2
+            else:
+                fu, fw = m3 * cen_u3, m3 * cen_w3
+            fw += m[b] * gravity
+            bf[b, 0] = fu
+            bf[b, 1] = fw
+            bt[b] = rcg[b, 0] * fw - rcg[b, 1] * fu
 
         ram_force = 0.0
         skin_energy = 0.0
@@ -340,6 +356,12 @@ if numba is not None:
         ) = consts
         plate_w = np.array([plate_w0, plate_w1])
         K = rxs.shape[2]
+        # constant diagonal of the angle block of the mass matrix (rotation keeps lengths)
+        theta_diag = np.empty(4)
+        for b in range(4):
+            theta_diag[b] = inertia[b] + m[b] * (cg_local[b, 0] ** 2 + cg_local[b, 1] ** 2)
+        theta_diag[1] += (m[2] + m[3]) * (link2[0] ** 2 + link2[1] ** 2)
+        theta_diag[2] += m[3] * (link3[0] ** 2 + link3[1] ** 2)
         for i in numba.prange(n):
             q = q0[i].copy()
             v = np.zeros(6)
@@ -349,7 +371,6 @@ if numba is not None:
             mm = np.zeros((6, 6))
             gen = np.zeros(6)
             acc = np.zeros(6)
-            arms = np.zeros((4, 4, 2))
             rcg = np.zeros((4, 2))
             parent = np.zeros((4, 2))
             parent_vel = np.zeros((4, 2))
@@ -386,7 +407,7 @@ if numba is not None:
                 mm,
                 gen,
                 acc,
-                arms,
+                theta_diag,
                 rcg,
                 parent,
                 parent_vel,
