@@ -517,6 +517,7 @@ def _run_numpy(p: Problem) -> SimulationResult:
     prev_elastic = np.zeros((n, 3))
     e0 = None
     cg_w0 = None
+    prev: dict[str, np.ndarray] = {}  # the last step's forces, for its work
     K = p.r_xs.shape[2]
     xs_t, ys_t = np.moveaxis(p.r_xs, 2, 0), np.moveaxis(p.r_ys, 2, 0)
     for step in range(p.n_steps + 1):
@@ -524,17 +525,31 @@ def _run_numpy(p: Problem) -> SimulationResult:
         travel = ram_travel(t, p.ram_speed, o.ram_ramp_time)
         ram_w = p.ram_w0 + travel
         f = _forces_numpy(q, v, ram_w, p)
+        if step > 0:
+            # Work over the last step: its forces times the velocities it produced, which
+            # are this state's, so each force's work uses the displacement the step took.
+            acc_energy[:, 0] += prev["ram_power"] * dt
+            acc_energy[:, 1] += np.sum(prev["damping"] * f["phi_dot"], axis=1) * dt
+            acc_energy[:, 2] -= np.sum(prev["friction"] * f["slide"], axis=1) * dt
+            acc_energy[:, 3] += np.sum(prev["plate_excess"] * f["plate_rate"], axis=1) * dt
+        prev = {
+            "ram_power": f["ram_force"] * ram_velocity(t, p.ram_speed, o.ram_ramp_time),
+            "damping": f["damping"],
+            "friction": f["friction"],
+            "plate_excess": f["reaction"] - p.rig.plate_stiffness * np.maximum(f["plate_pen"], 0.0),
+        }
         if step == 0:
             tare = f["reaction"].copy() if o.tare_load_cells else np.zeros_like(f["reaction"])
         reaction = f["reaction"] - tare
         moment = segment_moment(reaction, f["arm"], o.moment_support)
-        kinetic = 0.5 * np.einsum("ni,nij,nj->n", v, f["mass_matrix"], v)
-        restraint_e = forces.pwl_odd_energy(f["phi"], xs_t, ys_t, K).sum(axis=1)
-        plate_e = 0.5 * p.rig.plate_stiffness * np.sum(np.maximum(f["plate_pen"], 0.0) ** 2, 1)
+        record = step % p.record_every == 0
+        if record:  # stored and kinetic energies are only reported at recorded samples
+            kinetic = 0.5 * np.einsum("ni,nij,nj->n", v, f["mass_matrix"], v)
+            restraint_e = forces.pwl_odd_energy(f["phi"], xs_t, ys_t, K).sum(axis=1)
+            plate_e = 0.5 * p.rig.plate_stiffness * np.sum(np.maximum(f["plate_pen"], 0.0) ** 2, 1)
         if e0 is None:
             e0 = (restraint_e, f["skin_energy"], plate_e, kinetic)
             cg_w0 = f["cg_w"]
-        gravity_work = p.gravity * np.sum(p.rig.body_mass * (f["cg_w"] - cg_w0), axis=1)
 
         total = f["elastic"] + f["damping"]
         crossing = active & (moment >= p.stop_moment) & (step > 0)
@@ -556,8 +571,9 @@ def _run_numpy(p: Problem) -> SimulationResult:
             active &= ~crossing
         prev_moment, prev_total, prev_elastic = moment, total, f["elastic"]
 
-        if step % p.record_every == 0:
+        if record:
             k = step // p.record_every
+            gravity_work = p.gravity * np.sum(p.rig.body_mass * (f["cg_w"] - cg_w0), axis=1)
             a = active | crossing
             res.deflection[a, k] = travel
             res.ram_force[a, k] = f["ram_force"][a]
@@ -585,23 +601,6 @@ def _run_numpy(p: Problem) -> SimulationResult:
 
         v_new = v + dt * f["acc"]
         q_new = q + dt * v_new
-        # Work of each force over the step uses the displacement the integrator takes.
-        phi_dot_new = v_new[:, 3:6] - v_new[:, 2:5]
-        c_new, s_new, a2n, a3n, _ = _chain(q_new, p.link2, p.link3)
-        ram_speed_now = ram_velocity(t, p.ram_speed, o.ram_ramp_time)
-        slide_new, rate_new = _roller_velocity(q_new, v_new, p, c_new, s_new, a2n, a3n)
-        acc_energy[:, 0] += f["ram_force"] * ram_speed_now * dt
-        acc_energy[:, 1] += np.sum(f["damping"] * phi_dot_new, axis=1) * dt
-        acc_energy[:, 2] -= np.sum(f["friction"] * slide_new, axis=1) * dt
-        acc_energy[:, 3] += (
-            np.sum(
-                (f["reaction"] - p.rig.plate_stiffness * np.maximum(f["plate_pen"], 0.0))
-                * rate_new,
-                axis=1,
-            )
-            * dt
-        )
-
         bad = ~(
             np.all(np.isfinite(q_new), axis=1)
             & np.all(np.isfinite(v_new), axis=1)
@@ -615,19 +614,6 @@ def _run_numpy(p: Problem) -> SimulationResult:
         q = np.where(active[:, None], q_new, q)
         v = np.where(active[:, None], v_new, v)
     return res
-
-
-def _roller_velocity(q, v, p: Problem, c, s, a2, a3):
-    """Sliding and normal velocity of both rollers (used for friction/plate work)."""
-    th_dot = v[:, 2:6]
-    base = v[:, 0:2]
-    pv3 = base + th_dot[:, 1:2] * _perp(a2) + th_dot[:, 2:3] * _perp(a3)
-    r0 = _rotate(p.roller_local[0], c[:, 0], s[:, 0])
-    r1 = _rotate(p.roller_local[1], c[:, 3], s[:, 3])
-    v0 = base + th_dot[:, 0:1] * _perp(r0)
-    v1 = pv3 + th_dot[:, 3:4] * _perp(r1)
-    vel = np.stack([v0, v1], axis=1)
-    return vel[..., 0], vel[..., 1]
 
 
 def simulate(rig: Rig, chars: Characteristics, options: SimOptions) -> SimulationResult:
