@@ -67,7 +67,8 @@ def resample(deflection_m: np.ndarray, moment: np.ndarray, grid_m: np.ndarray) -
     w = np.where(span > 0, (grid_m - d[idx]) / np.where(span > 0, span, 1.0), 0.0)
     out = moment[:, idx] * (1.0 - w) + moment[:, idx + 1] * w
     covered = (grid_m >= d[0]) & (grid_m <= d[-1])
-    return np.where(covered[None, :], out, np.nan)
+    # C order, so a design's row sums in the same order whatever the batch size
+    return np.ascontiguousarray(np.where(covered[None, :], out, np.nan))
 
 
 def corridor_fit(
@@ -75,8 +76,7 @@ def corridor_fit(
 ) -> dict[str, np.ndarray]:
     """RMS error (Nm), normalised RMS and in-band fraction of N moment curves."""
     grid = corridor.deflection_m
-    # C order: each design's RMS then sums in the same order whatever the batch size
-    sim = np.ascontiguousarray(resample(deflection_m, moment, grid))
+    sim = resample(deflection_m, moment, grid)
     err = sim - corridor.mean_Nm[None, :]
     rms = np.sqrt(np.mean(err * err, axis=1))
     inside = np.mean((sim >= corridor.lower_Nm) & (sim <= corridor.upper_Nm), axis=1)

@@ -193,12 +193,12 @@ class Run:
         ev = self.evaluator
         X = np.array(ev.log_X) if ev.log_X else np.empty((0, self.study.space.n_var))
         F = np.array(ev.log_F) if ev.log_F else np.empty((0, 2))
-        metrics = pd.concat(ev.log_metrics, ignore_index=True) if ev.log_metrics else pd.DataFrame()
+        columns = ev.metric_columns
         payload = {
             "X": X,
             "F": F,
-            "metric_columns": list(metrics.columns),
-            "metrics": metrics.to_numpy(dtype=float) if len(metrics) else np.empty((0, 0)),
+            "metric_columns": columns,
+            "metrics": np.array(ev.log_metrics) if ev.log_metrics else np.empty((0, len(columns))),
         }
         buf = io.BytesIO()
         np.savez(buf, **payload)
@@ -239,9 +239,11 @@ class Run:
     def run_doe_stage(self) -> None:
         d = self.settings.doe
         space = self.study.space
-        t0 = time.perf_counter()
+        # DOE time excludes checkpoint writes, which save_checkpoint books as I/O
+        started = time.perf_counter()
 
         def on_batch(state: DOEState) -> None:
+            nonlocal started
             self.doe_state = state
             q2 = state.q2_history[-1]["q2"] if state.q2_history else []
             self.progress(
@@ -249,11 +251,10 @@ class Run:
                 f"Q2 = {', '.join(f'{v:.3f}' for v in q2)}, "
                 f"best f1 {state.F[:, 0].min():.4f}"
             )
-            self.timings["doe_s"] += time.perf_counter() - t0_box[0]
+            self.timings["doe_s"] += time.perf_counter() - started
             self.save_checkpoint()
-            t0_box[0] = time.perf_counter()
+            started = time.perf_counter()
 
-        t0_box = [t0]
         self.doe_state = run_doe(
             lambda X: self.evaluator.evaluate(X)[0],
             space.lower,
@@ -267,7 +268,7 @@ class Run:
             state=self.doe_state,
             on_batch=on_batch,
         )
-        self.timings["doe_s"] += time.perf_counter() - t0_box[0]
+        self.timings["doe_s"] += time.perf_counter() - started
         self.stage = "nsga2"
         self.save_checkpoint()
 

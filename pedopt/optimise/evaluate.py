@@ -87,7 +87,7 @@ class Evaluator:
     chunk_size: int | None = None
     log_X: list[np.ndarray] = field(default_factory=list)
     log_F: list[np.ndarray] = field(default_factory=list)
-    log_metrics: list[pd.DataFrame] = field(default_factory=list)
+    log_metrics: list[np.ndarray] = field(default_factory=list)  # rows, metric_columns
     dispatch: list[dict[str, Any]] = field(default_factory=list)
     _cache: dict[bytes, int] = field(default_factory=dict)
     _backend: Backend | None = field(default=None, init=False, repr=False)
@@ -103,6 +103,11 @@ class Evaluator:
     @property
     def n_evaluated(self) -> int:
         return len(self._cache)
+
+    @property
+    def metric_columns(self) -> list[str]:
+        """Per-configuration metric columns, in the order of each logged metrics row."""
+        return [f"{n}_{k}" for n in self.study.configurations for k in METRICS]
 
     # ---------------------------------------------------------------- workers
     @property
@@ -188,7 +193,7 @@ class Evaluator:
         self._record(tasks, [s for _, s in outputs], wall, slots)
         F = combine(per_config)
         columns = {f"{n}_{k}": per_config[n][k] for n in names for k in METRICS}
-        return F, pd.DataFrame(columns)
+        return F, pd.DataFrame(columns, columns=self.metric_columns)
 
     def _record(
         self, tasks: list[tuple[str, int, int]], seconds: list[float], wall: float, slots: int
@@ -239,18 +244,23 @@ class Evaluator:
                 new_rows.append(i)
         if new_rows:
             F_new, m_new = self._simulate(X[new_rows])
+            rows = m_new.to_numpy(dtype=float)
             for j, i in enumerate(new_rows):
                 self._cache[keys[i]] = len(self.log_X)
                 self.log_X.append(X[i].copy())
                 self.log_F.append(F_new[j])
-                self.log_metrics.append(m_new.iloc[[j]])
+                self.log_metrics.append(rows[j])
         index = [self._cache[k] for k in keys]
         F = np.array([self.log_F[i] for i in index]).reshape(len(X), 2)
-        metrics = pd.concat([self.log_metrics[i] for i in index], ignore_index=True)
+        metrics = pd.DataFrame(
+            np.array([self.log_metrics[i] for i in index]).reshape(len(X), -1),
+            columns=self.metric_columns,
+        )
         return F, metrics
 
     def preload(self, X: np.ndarray, F: np.ndarray, metrics: pd.DataFrame) -> None:
         """Re-enter past evaluations (resume) in their original order."""
+        rows = metrics[self.metric_columns].to_numpy(dtype=float)
         for i in range(len(X)):
             key = np.asarray(X[i], dtype=float).tobytes()
             if key in self._cache:
@@ -258,7 +268,7 @@ class Evaluator:
             self._cache[key] = len(self.log_X)
             self.log_X.append(np.asarray(X[i], dtype=float).copy())
             self.log_F.append(np.asarray(F[i], dtype=float))
-            self.log_metrics.append(metrics.iloc[[i]].reset_index(drop=True))
+            self.log_metrics.append(rows[i])
 
     def table(self) -> pd.DataFrame:
         """Every design evaluated so far, in evaluation order."""
@@ -269,5 +279,5 @@ class Evaluator:
         frame.insert(0, "eval", np.arange(len(frame)))
         frame["f1"] = F[:, 0]
         frame["f2"] = F[:, 1]
-        metrics = pd.concat(self.log_metrics, ignore_index=True)
+        metrics = pd.DataFrame(np.array(self.log_metrics), columns=self.metric_columns)
         return pd.concat([frame, metrics], axis=1)
