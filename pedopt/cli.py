@@ -25,11 +25,9 @@ def _cmd_model_show(args: argparse.Namespace) -> int:
     space = study.space
     default = space.table4()
     chars = space.decode(default)
-    from pedopt.optimise.outputs import characteristic_tables
-
     data["restraint_defaults"] = {
         "source": "Table 4, completed by the documented defaults of the config",
-        **characteristic_tables(chars, 0, space.restraints),
+        **chars.tables(0, space.restraints),
     }
     data["variables"] = [
         {

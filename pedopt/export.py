@@ -44,7 +44,6 @@ from pedopt.injury import (
     read_injury,
 )
 from pedopt.io import atomic_write_json, atomic_write_text
-from pedopt.optimise.outputs import characteristic_tables
 from pedopt.sim.forces import damping_torque
 from pedopt.sim.simulate import simulate
 
@@ -223,7 +222,7 @@ def build_export(
     space = run.study.space
     segment = run.segment
     chars = space.decode(x[None, :], check_bounds=False)
-    tables = characteristic_tables(chars, 0, space.restraints)
+    tables = chars.tables(0, space.restraints)
     rates = peak_joint_rates(run, x)
     restraints: dict[str, Any] = {}
     for k, r in enumerate(space.restraints):

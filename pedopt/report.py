@@ -38,7 +38,6 @@ from pedopt.injury import (  # noqa: E402
     write_injury,
 )
 from pedopt.io import atomic_write_text  # noqa: E402
-from pedopt.optimise.outputs import characteristic_tables  # noqa: E402
 
 REPORT_NAME = "report.html"
 _CSS = """
@@ -258,7 +257,7 @@ def _design_tables(run: RunData, sel: dict[str, Any]) -> str:
         _table(["variable", "value", "unit", "lower", "upper"], var_rows, text_cols=1),
     ]
     x = np.array([[sel["variables"][n] for n in space.names]])
-    tables = characteristic_tables(space.decode(x, check_bounds=False), 0, space.restraints)
+    tables = space.decode(x, check_bounds=False).tables(0, space.restraints)
     out.append("<h3>Characteristics</h3>")
     out.append(
         '<p class="note">Restraint loading functions pass through the origin and are odd '

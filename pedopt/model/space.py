@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -35,6 +36,22 @@ class Characteristics:
     @property
     def n_designs(self) -> int:
         return self.damping.shape[0]
+
+    def tables(self, i: int, restraint_names: Sequence[str]) -> dict[str, Any]:
+        """Design i's characteristics as unit-labelled tables, origin included."""
+        out: dict[str, Any] = {}
+        for k, r in enumerate(restraint_names):
+            out[f"{r}_restraint"] = {
+                "angle_rad": [0.0, *self.restraint_angle[i, k].tolist()],
+                "moment_Nm": [0.0, *self.restraint_moment[i, k].tolist()],
+                "damping_Nms": float(self.damping[i, k]),
+                "mirrored": "odd: M(-phi) = -M(phi)",
+            }
+        out["skin"] = {
+            "penetration_m": [0.0, *self.skin_penetration[i].tolist()],
+            "stress_Pa": [0.0, *self.skin_stress[i].tolist()],
+        }
+        return out
 
     def take(self, index: Sequence[int] | np.ndarray) -> Characteristics:
         """The characteristics of a subset of designs."""

@@ -13,30 +13,12 @@ import pandas as pd  # noqa: E402
 
 from pedopt.corridors import draw_corridor  # noqa: E402
 from pedopt.io import atomic_savefig, atomic_write_csv, atomic_write_json  # noqa: E402
-from pedopt.model.space import Characteristics  # noqa: E402
 from pedopt.objectives import measured_moment  # noqa: E402
 from pedopt.optimise.select import pareto_indices, select  # noqa: E402
 from pedopt.sim.simulate import simulate  # noqa: E402
 
 if TYPE_CHECKING:
     from pedopt.optimise.driver import Run, RunResult
-
-
-def characteristic_tables(chars: Characteristics, i: int, names: tuple[str, ...]) -> dict[str, Any]:
-    """Design i's decoded characteristics as unit-labelled tables (origin included)."""
-    out: dict[str, Any] = {}
-    for k, r in enumerate(names):
-        out[f"{r}_restraint"] = {
-            "angle_rad": [0.0, *chars.restraint_angle[i, k].tolist()],
-            "moment_Nm": [0.0, *chars.restraint_moment[i, k].tolist()],
-            "damping_Nms": float(chars.damping[i, k]),
-            "mirrored": "odd: M(-phi) = -M(phi)",
-        }
-    out["skin"] = {
-        "penetration_m": [0.0, *chars.skin_penetration[i].tolist()],
-        "stress_Pa": [0.0, *chars.skin_stress[i].tolist()],
-    }
-    return out
 
 
 def simulate_design(run: Run, x: np.ndarray) -> dict[str, Any]:
@@ -181,7 +163,7 @@ def write_outputs(run: Run) -> RunResult:
         "f2": float(row["f2"]),
         "per_configuration": per_config,
         "variables": dict(zip(space.names, x.tolist(), strict=True)),
-        "characteristics": characteristic_tables(chars, 0, space.restraints),
+        "characteristics": chars.tables(0, space.restraints),
         "corridor_provenance": {n: c.provenance for n, c in run.study.corridors.items()},
     }
     atomic_write_json(run.dir / "selected.json", selected)
