@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNARGS ?=
 
-.PHONY: venv test lint format optimise-leg optimise-thigh bench clean
+.PHONY: venv test lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
 
 venv: $(STAMP)
 
@@ -34,6 +34,30 @@ optimise-leg: $(STAMP)
 
 optimise-thigh: $(STAMP)
 	$(BIN)/pedopt optimise thigh $(RUNARGS)
+
+# Uncertainty of a run's injury criteria (pedopt uncertainty). RUN=DIR analyses that run;
+# without RUN, the default run runs/SEGMENT-default is made first (or resumed, or kept when
+# finished). A second call resumes (or re-renders) the analysis. UNCARGS=... adds options.
+RUN ?=
+UNCARGS ?=
+
+uncertainty-leg: $(STAMP)
+	@$(MAKE) --no-print-directory _uncertainty SEGMENT=leg
+
+uncertainty-thigh: $(STAMP)
+	@$(MAKE) --no-print-directory _uncertainty SEGMENT=thigh
+
+_uncertainty:
+	@set -e; run="$(RUN)"; \
+	if [ -z "$$run" ]; then \
+	  run="runs/$(SEGMENT)-default"; \
+	  if [ ! -f "$$run/manifest.json" ]; then \
+	    if [ -f "$$run/config.toml" ]; then $(BIN)/python -m pedopt optimise $(SEGMENT) --resume "$$run"; \
+	    else $(BIN)/python -m pedopt optimise $(SEGMENT) --out "$$run"; fi; \
+	  fi; \
+	fi; \
+	resume=""; if [ -f "$$run/uncertainty/config.json" ]; then resume="--resume"; fi; \
+	$(BIN)/python -m pedopt uncertainty "$$run" $$resume $(UNCARGS)
 
 bench: $(STAMP)
 	$(BIN)/pedopt bench --all

@@ -365,3 +365,202 @@ def plot_injury(rows: pd.DataFrame, *, banner: str = "") -> Figure:
     _banner(fig, banner)
     fig.tight_layout(rect=(0, 0, 1, 0.93))
     return fig
+
+
+# --------------------------------------------------------------------------- uncertainty
+
+
+def _panel_order(names: Sequence[str], order: Sequence[str]) -> list[str]:
+    return [n for n in order if n in names] + [n for n in names if n not in order]
+
+
+def plot_injury_intervals(
+    spread: pd.DataFrame, order: Sequence[str], *, banner: str = ""
+) -> Figure:
+    """Injury moment intervals per source and configuration beside the selected and paper values.
+
+    ``spread`` has the columns of ``injury_spread.csv``: per source a thin line over the
+    range, a bar over 5-95 % and a dot at the median.
+    """
+    configs = _panel_order(list(dict.fromkeys(spread["configuration"])), order)
+    sources = list(dict.fromkeys(spread["source"]))
+    fig = Figure(figsize=(3.3 * len(configs) + 1.0, 4.8))
+    axes = fig.subplots(1, len(configs), squeeze=False)[0]
+    for ax, name in zip(axes, configs, strict=True):
+        rows = spread[spread["configuration"] == name].set_index("source")
+        x = np.arange(len(sources))
+        for i, source in enumerate(sources):
+            r = rows.loc[source]
+            colour = "tab:red" if source == "combined" else "tab:blue"
+            ax.plot([i, i], [r["min_Nm"], r["max_Nm"]], color=colour, lw=1)
+            ax.plot([i, i], [r["q05_Nm"], r["q95_Nm"]], color=colour, lw=7, alpha=0.55)
+            ax.plot([i], [r["q50_Nm"]], "o", color="k", ms=4)
+        first = rows.iloc[0]
+        ax.axhline(first["selected_Nm"], color="tab:green", lw=1.2, label="selected design")
+        if np.isfinite(first["paper_Nm"]):
+            ax.axhline(
+                first["paper_Nm"], color="0.4", ls="--", lw=1.2, label="paper (Kerrigan et al.)"
+            )
+        ax.set_xticks(x, [s.replace("_", " ") for s in sources], rotation=45, ha="right")
+        ax.set_title(f"{name} ({first['restraint']})", fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("restraint moment at 50% risk (Nm)")
+    axes[0].plot([], [], color="tab:blue", lw=7, alpha=0.55, label="5-95 %")
+    axes[0].plot([], [], color="tab:blue", lw=1, label="range")
+    axes[0].plot([], [], "o", color="k", ms=4, label="median")
+    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    _banner(fig, banner)
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    return fig
+
+
+def plot_injury_vs_f1(
+    near: pd.DataFrame,
+    order: Sequence[str],
+    *,
+    delta_f1: float,
+    walked: pd.DataFrame | None = None,
+    banner: str = "",
+) -> Figure:
+    """Injury moment against f1 of the near-optimal set and the Pareto front, per configuration.
+
+    ``near`` has the columns of ``near_optimal.csv`` (``f1``, ``on_pareto``,
+    ``near_optimal``, ``selected`` and ``<configuration>_injury_Nm``); ``walked``, those
+    of ``near_optimal_walk.csv`` (``f1`` and the injury columns), is drawn beneath.
+    """
+    names = [c.removesuffix("_injury_Nm") for c in near.columns if c.endswith("_injury_Nm")]
+    configs = _panel_order(names, order)
+    fig = Figure(figsize=(3.6 * len(configs) + 1.8, 4.0))
+    axes = fig.subplots(1, len(configs), squeeze=False)[0]
+    best = float(near["f1"].min())
+    groups = [
+        (near["near_optimal"] & ~near["on_pareto"], "tab:blue", "o", 10, "near-optimal"),
+        (near["on_pareto"], "tab:orange", "s", 16, "Pareto front"),
+        (near["selected"], "k", "*", 120, "selected"),
+    ]
+    for ax, name in zip(axes, configs, strict=True):
+        y = near[f"{name}_injury_Nm"]
+        if walked is not None and len(walked):
+            ax.scatter(
+                walked["f1"],
+                walked[f"{name}_injury_Nm"],
+                s=4,
+                c="0.6",
+                alpha=0.4,
+                label="near-optimal walk",
+            )
+        for mask, colour, marker, size, label in groups:
+            ax.scatter(
+                near["f1"][mask], y[mask], s=size, c=colour, marker=marker, alpha=0.7, label=label
+            )
+        ax.axvline(best + delta_f1, color="0.4", ls=":", lw=1, label=f"best f1 + {delta_f1:g}")
+        ax.set_xscale("log")
+        ax.set_xlabel("f1 (dimensionless)")
+        ax.set_title(name, fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("restraint moment at 50% risk (Nm)")
+    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    _banner(fig, banner)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    return fig
+
+
+def plot_sobol(sobol: pd.DataFrame, names: Sequence[str], *, banner: str = "") -> Figure:
+    """Total (light) and first-order (dark) Sobol' indices with their intervals.
+
+    One row per output, one column per region; ``sobol`` has the columns of ``sobol.csv``.
+    """
+    outputs = list(dict.fromkeys(sobol["output"]))
+    regions = list(dict.fromkeys(sobol["region"]))
+    fig = Figure(figsize=(0.26 * len(names) * len(regions) + 2.0, 1.9 * len(outputs) + 1.6))
+    axes = fig.subplots(len(outputs), len(regions), squeeze=False, sharex=True)
+    x = np.arange(len(names))
+    for c, region in enumerate(regions):
+        for r, output in enumerate(outputs):
+            ax = axes[r][c]
+            rows = sobol[(sobol["region"] == region) & (sobol["output"] == output)]
+            rows = rows.set_index("parameter").reindex(list(names))
+            for key, offset, colour in (("ST", -0.2, "tab:orange"), ("S1", 0.2, "tab:blue")):
+                v = rows[key].to_numpy(float)
+                low = np.clip(v - rows[f"{key}_low"].to_numpy(float), 0, None)
+                high = np.clip(rows[f"{key}_high"].to_numpy(float) - v, 0, None)
+                ax.bar(
+                    x + offset,
+                    np.nan_to_num(v),
+                    0.4,
+                    color=colour,
+                    yerr=np.nan_to_num(np.vstack([low, high])),
+                    error_kw={"lw": 0.6, "capsize": 1},
+                    label=key,
+                )
+            first = rows.dropna(subset=["method"]).iloc[0] if rows["method"].notna().any() else None
+            detail = ""
+            if first is not None:
+                detail = f" [{first['method']}, n_base {int(first['n_base'])}"
+                if np.isfinite(first["q2"]):
+                    detail += f", Q2 {first['q2']:.2f}"
+                detail += "]"
+            ax.set_title(f"{output}, {region}{detail}", fontsize=8)
+            ax.set_ylim(-0.05, 1.05)
+            ax.grid(axis="y", alpha=0.3)
+            if c == 0:
+                ax.set_ylabel("index")
+    for ax in axes[-1]:
+        ax.set_xticks(x, list(names), rotation=90, fontsize=7)
+    axes[0][-1].legend(fontsize=7, loc="upper right")
+    _banner(fig, banner)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    return fig
+
+
+def plot_parameter_spread(
+    names: Sequence[str],
+    groups: Mapping[str, np.ndarray],
+    selected: np.ndarray,
+    *,
+    truth: np.ndarray | None = None,
+    banner: str = "",
+) -> Figure:
+    """Each variable on its range normalised to [0, 1]: the designs of each group, the
+    selected design and, when known, the truth.
+
+    ``groups`` maps a label to designs (n, n_var) already normalised; the first group is
+    drawn as a 5-95 % bar plus its points, the others as markers.
+    """
+    fig = Figure(figsize=(0.32 * len(names) + 3.5, 4.6))
+    ax = fig.add_subplot()
+    x = np.arange(len(names))
+    markers = ["o", "D", "^", "v"]
+    for k, (label, U) in enumerate(groups.items()):
+        U = np.asarray(U, dtype=float).reshape(-1, len(names))
+        if not len(U):
+            continue
+        if k == 0:
+            lo, hi = np.percentile(U, [5, 95], axis=0)
+            ax.bar(
+                x, hi - lo, 0.6, bottom=lo, color="tab:blue", alpha=0.25, label=f"{label} 5-95 %"
+            )
+            jitter = np.random.default_rng(0).uniform(-0.2, 0.2, U.shape)
+            ax.scatter((x + jitter).ravel(), U.ravel(), s=3, c="tab:blue", alpha=0.3)
+        else:
+            offset = -0.25 + 0.5 * (k - 1) / max(len(groups) - 2, 1)
+            ax.scatter(
+                np.tile(x + offset, len(U)),
+                U.ravel(),
+                s=18,
+                marker=markers[k % len(markers)],
+                facecolors="none",
+                edgecolors=f"C{k + 1}",
+                label=label,
+            )
+    ax.scatter(x, selected, s=80, marker="*", c="k", label="selected design", zorder=5)
+    if truth is not None:
+        ax.scatter(x, truth, s=60, marker="x", c="tab:red", label="truth", zorder=6)
+    ax.set_xticks(x, list(names), rotation=90, fontsize=7)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_ylabel("normalised value\n(0 = lower bound, 1 = upper bound)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    _banner(fig, banner)
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    return fig

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import html
+import json
 import math
 import os
 import time
@@ -26,6 +27,8 @@ from pedopt.injury import CRITERION, PAPER_SOURCE, read_injury
 from pedopt.io import atomic_write_text
 from pedopt.rundir import PARETO, REPORT, RunData, open_run
 from pedopt.sim.types import STATUS_NAMES
+from pedopt.uncertainty import files as uncertainty_files
+from pedopt.uncertainty.spread import interval_text
 
 REPORT_NAME = REPORT
 PARETO_INLINE_ROWS = 10
@@ -413,6 +416,140 @@ def _injury(run: RunData) -> str:
     return "".join(out)
 
 
+def _span(row: pd.Series) -> str:
+    q = f"{_f(row['q05_Nm'], '.0f')}&ndash;{_f(row['q95_Nm'], '.0f')}"
+    return f"{q} ({_f(row['min_Nm'], '.0f')}&ndash;{_f(row['max_Nm'], '.0f')})"
+
+
+def _uncertainty(run: RunData) -> str:
+    """The uncertainty section: ``RUN_DIR/uncertainty/`` as ``pedopt uncertainty`` left it."""
+    folder = run.dir / uncertainty_files.FOLDER
+    needed = [
+        folder / n
+        for n in (
+            uncertainty_files.INJURY_SPREAD,
+            uncertainty_files.IDENTIFIABILITY,
+            uncertainty_files.SOBOL,
+            uncertainty_files.MANIFEST,
+        )
+    ]
+    if not all(p.is_file() for p in needed):
+        return (
+            '<p class="missing">No uncertainty analysis in this run directory; run '
+            f"<code>pedopt uncertainty {_e(run.dir)}</code>.</p>"
+        )
+    spread = pd.read_csv(needed[0])
+    ident = pd.read_csv(needed[1])
+    sobol = pd.read_csv(needed[2])
+    manifest = json.loads(needed[3].read_text())
+    order = [c.name for c in plotting.anatomical(run.study.corridors.values())]
+    sources = list(dict.fromkeys(spread["source"]))
+    rows = []
+    for name in [n for n in order if n in set(spread["configuration"])]:
+        part = spread[spread["configuration"] == name].set_index("source")
+        comb = part.loc["combined"]
+        rows.append(
+            [
+                _e(name),
+                _e(comb["restraint"]),
+                _e(interval_text(comb["selected_Nm"], comb["q05_Nm"], comb["q95_Nm"])),
+            ]
+            + [_span(part.loc[src]) for src in sources]
+            + [_f(comb["paper_Nm"], ".0f")]
+        )
+    header = (
+        ["configuration", "restraint", "selected (combined 5-95 %)"]
+        + [f"{s.replace('_', ' ')} 5-95 % (range)" for s in sources]
+        + ["paper (Nm)"]
+    )
+    described = "".join(
+        f"<li><b>{_e(src.replace('_', ' '))}</b>: "
+        f"{_e(spread.loc[spread['source'] == src, 'description'].iloc[0])}</li>"
+        for src in sources
+    )
+    sobol_rows = [
+        [
+            _e(region),
+            _e(info["method"]),
+            _e(info["n_base"]),
+            _e(info["n_designs_simulated"]),
+            _e(info["n_simulations"]),
+            _f(info["min_q2"], ".3f") if info["min_q2"] is not None else "&ndash;",
+            _f(info["wall_s"], ".1f"),
+        ]
+        for region, info in manifest.get("sobol", {}).items()
+    ]
+    ident_rows = [
+        [
+            _e(r["variable"]),
+            _e(r["identified"]),
+            _f(r["st_local_max"], ".3f"),
+            _e(r["st_local_configuration"]),
+            _f(r["st_global_max"], ".3f"),
+            _f(r["near_spread"], ".2f"),
+            _f(r["seeds_spread"], ".2f"),
+            _f(r["selected_error"], ".2f"),
+            _e(r["reason"]),
+        ]
+        for _, r in ident.iterrows()
+    ]
+    n_identified = int((ident["identified"] == "yes").sum())
+    known_truth = bool(ident["truth"].notna().any())
+    regions = ", ".join(dict.fromkeys(sobol["region"]))
+    out = [
+        f"<p>Profile {_e(manifest.get('profile'))}, analysis seed {_e(manifest.get('seed'))}; "
+        f"the combined interval includes {_e(', '.join(manifest.get('combined_sources', [])))}"
+        ". Moments in Nm: 5&ndash;95 % quantiles, the range in brackets.</p>",
+        _table(header, rows, text_cols=3),
+        f"<ul>{described}</ul>",
+        f'<p class="note">Risk target: {_e(manifest.get("risk_target_assumption", ""))}. '
+        f"Corridor scatter: {_e(manifest.get('corridor_scatter_assumption', ''))}.</p>",
+        _img_file(folder / uncertainty_files.PLOT_INTERVALS, "injury-moment intervals"),
+        _img_file(folder / uncertainty_files.PLOT_VS_F1, "injury moment against f1"),
+        "<h3>Sobol' indices</h3>",
+        f"<p>Regions: {_e(regions)}. First-order (S1) and total (ST) indices of f1, each "
+        "configuration's NRMS and each injury moment; intervals are bootstrap percentiles "
+        "(sobol.csv).</p>",
+        _table(
+            [
+                "region",
+                "method",
+                "base rows",
+                "designs simulated",
+                "simulations",
+                "min Q2 (surrogate)",
+                "wall time (s)",
+            ],
+            sobol_rows,
+            text_cols=2,
+        ),
+        _img_file(folder / uncertainty_files.PLOT_SOBOL, "Sobol indices"),
+        "<h3>Identifiability</h3>",
+        f"<p>{n_identified} of {len(ident)} variables identified (large total index of a "
+        "configuration's NRMS near the optimum and a narrow spread across the near-optimal "
+        "set; spreads as fractions of each variable's range)"
+        + ("; checked against the known truth (selected error)." if known_truth else ".")
+        + "</p>",
+        _table(
+            [
+                "variable",
+                "identified",
+                "ST near optimum",
+                "configuration",
+                "ST over bounds",
+                "near-optimal spread",
+                "seeds spread",
+                "|selected - truth|",
+                "why",
+            ],
+            ident_rows,
+            text_cols=2,
+        ),
+        _img_file(folder / uncertainty_files.PLOT_SPREAD, "parameter spread"),
+    ]
+    return "".join(out)
+
+
 def _timings(run: RunData, seconds: float) -> str:
     rows = [
         [_e(TIMING_NAMES.get(k, k.removesuffix("_s").replace("_", " "))), _f(v, ".2f")]
@@ -453,6 +590,8 @@ def build_report(run: RunData) -> str:
         _design_tables(run, sel),
         "<h2>Injury moments</h2>",
         _injury(run),
+        "<h2>Uncertainty of the injury criteria</h2>",
+        _uncertainty(run),
         "<h2>Timings</h2>",
     ]
     parts += [_timings(run, time.perf_counter() - t0), "</body></html>"]

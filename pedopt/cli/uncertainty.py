@@ -1,0 +1,183 @@
+"""``pedopt uncertainty``: how much the injury criteria of a calibration can move, and why."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def scheduler_argument(text: str) -> str:
+    """argparse type for ``--scheduler``: parsed early so a typo fails before any work."""
+    from pedopt.parallel import scheduler_argument as parse
+
+    return parse(text)
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Spread of a finished run's injury moments over the near-optimal set, other seeds, "
+        "corridors drawn from the band and the 50%-risk target's uncertainty; Sobol' "
+        "indices of the fit errors and injury moments; which variables the corridors "
+        "identify. Writes RUN_DIR/uncertainty/ and adds a section to RUN_DIR/report.html."
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a finished `pedopt optimise` run folder")
+    p.add_argument(
+        "--profile",
+        default=None,
+        choices=["quick", "default"],
+        help="analysis budget (default: default; quick: seconds on a quick run; a resumed "
+        "analysis keeps its own)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        metavar="K",
+        help="calibrations of different seeds, the run included (default 5; quick 3)",
+    )
+    p.add_argument(
+        "--delta-f1",
+        type=float,
+        default=None,
+        help="near-optimal set: every design within this of the best f1 (default 0.005)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="seed of the analysis (default: the run's seed)"
+    )
+    p.add_argument(
+        "--corridor-scatter",
+        choices=["edges", "sampled", "none"],
+        default=None,
+        help="corridors drawn from the band: its two edges (default), sampled curves, none",
+    )
+    p.add_argument(
+        "--corridor-samples",
+        type=int,
+        default=None,
+        help="curves drawn with --corridor-scatter sampled (default 4)",
+    )
+    p.add_argument(
+        "--risk-spread",
+        choices=["sd", "se"],
+        default=None,
+        help="uncertainty of the 50%%-risk target: the failure-moment SD of Kerrigan et al. "
+        "2003 (default) or its standard error SD/sqrt(8); an assumption either way",
+    )
+    p.add_argument(
+        "--sobol-method",
+        choices=["auto", "simulator", "surrogate"],
+        default=None,
+        help="Sobol' indices on the simulator or a Kriging surrogate (auto: by budget)",
+    )
+    p.add_argument(
+        "--sobol-n-base", type=int, default=None, help="Saltelli base rows (a power of 2)"
+    )
+    p.add_argument(
+        "--reuse",
+        nargs="+",
+        default=[],
+        metavar="RUN_DIR",
+        help="finished runs of the same problem with other seeds, counted among --seeds",
+    )
+    p.add_argument(
+        "--truth",
+        default=None,
+        help="a known design (CSV row or JSON 'variables'): the identifiability table is "
+        "checked against it (synthetic corridors)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted analysis (or re-render a finished one)",
+    )
+    p.add_argument("--jobs", type=int, default=1, help="local worker processes (joblib)")
+    p.add_argument(
+        "--scheduler",
+        type=scheduler_argument,
+        metavar="tcp://HOST:PORT | local:N",
+        help="evaluate on a Dask cluster instead of --jobs; needs pip install 'pedopt[dask]'",
+    )
+    p.add_argument(
+        "--corridors", default=None, help="corridor folder (default: the run's config.toml)"
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import time
+    from pathlib import Path
+
+    from pedopt.rundir import open_run
+    from pedopt.uncertainty import files
+    from pedopt.uncertainty.pipeline import Progress, load_settings_of, run_uncertainty
+    from pedopt.uncertainty.settings import check_settings, uncertainty_settings
+    from pedopt.uncertainty.spread import interval_text
+
+    overrides = {
+        "seeds": args.seeds,
+        "delta_f1": args.delta_f1,
+        "corridor_scatter": args.corridor_scatter,
+        "corridor_samples": args.corridor_samples,
+        "risk_spread": args.risk_spread,
+        "sobol_method": args.sobol_method,
+        "sobol_n_base": args.sobol_n_base,
+    }
+    run_ = open_run(args.run_dir, corridor_dir=args.corridors)
+    folder = Path(args.run_dir) / files.FOLDER
+    if args.resume and (folder / files.CONFIG).is_file():
+        # a resumed analysis keeps its settings; options given again must agree (checked)
+        settings = load_settings_of(folder)
+        given = {k: v for k, v in overrides.items() if v is not None}
+        if args.seed is not None:
+            given["seed"] = args.seed
+        if args.profile is not None:
+            given["profile"] = args.profile
+        settings = check_settings(dataclasses.replace(settings, **given))
+    else:
+        seed = run_.settings.seed if args.seed is None else args.seed
+        settings = uncertainty_settings(args.profile or "default", seed, **overrides)
+    print(
+        f"pedopt: uncertainty of {run_.dir} ({run_.segment}, {settings.profile} profile, "
+        f"{settings.seeds} seeds, corridor scatter {settings.corridor_scatter})",
+        file=sys.stderr,
+    )
+    t0 = time.perf_counter()
+    result = run_uncertainty(
+        args.run_dir,
+        settings,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        reuse=args.reuse,
+        resume=args.resume,
+        truth=args.truth,
+        corridor_dir=args.corridors,
+        progress=Progress(),
+    )
+    spread = result.injury_spread
+    print(f"{run_.segment} injury moments (restraint moment at 50% risk), selected design:")
+    for name in run_.study.configurations:
+        rows = spread[spread["configuration"] == name].set_index("source")
+        comb = rows.loc["combined"]
+        print(
+            f"  {name:20s} {interval_text(comb['selected_Nm'], comb['q05_Nm'], comb['q95_Nm'])}"
+            f"  [combined; near-optimal "
+            f"{rows.loc['near_optimal', 'q05_Nm']:.0f}-{rows.loc['near_optimal', 'q95_Nm']:.0f}, "
+            f"seeds {rows.loc['seeds', 'min_Nm']:.0f}-{rows.loc['seeds', 'max_Nm']:.0f}, "
+            f"corridors {rows.loc['corridor_scatter', 'min_Nm']:.0f}-"
+            f"{rows.loc['corridor_scatter', 'max_Nm']:.0f}, "
+            f"risk target {rows.loc['risk_target', 'q05_Nm']:.0f}-"
+            f"{rows.loc['risk_target', 'q95_Nm']:.0f}; paper {comb['paper_Nm']:.0f}]"
+        )
+    ident = result.identifiability
+    yes = ident["identified"] == "yes"
+    names = ", ".join(ident.loc[yes, "variable"]) or "none"
+    print(f"identified by the corridors ({int(yes.sum())}/{len(ident)}): {names}")
+    for region, info in result.manifest["sobol"].items():
+        q2 = f", min Q2 {info['min_q2']:.3f}" if info["min_q2"] is not None else ""
+        print(
+            f"Sobol {region}: {info['method']}, {info['n_designs_simulated']} designs "
+            f"({info['n_simulations']} simulations){q2}, {info['wall_s']:.0f} s"
+        )
+    print(f"wrote {result.folder} in {time.perf_counter() - t0:.0f} s")
+    return 0
