@@ -537,11 +537,19 @@ def plot_parameter_spread(
             continue
         if k == 0:
             lo, hi = np.percentile(U, [5, 95], axis=0)
-            ax.bar(
-                x, hi - lo, 0.6, bottom=lo, color="tab:blue", alpha=0.25, label=f"{label} 5-95 %"
-            )
             jitter = np.random.default_rng(0).uniform(-0.2, 0.2, U.shape)
-            ax.scatter((x + jitter).ravel(), U.ravel(), s=3, c="tab:blue", alpha=0.3)
+            ax.scatter((x + jitter).ravel(), U.ravel(), s=2, c="tab:blue", alpha=0.15, lw=0)
+            ax.bar(
+                x,
+                hi - lo,
+                0.6,
+                bottom=lo,
+                facecolor="none",
+                edgecolor="navy",
+                lw=1.2,
+                zorder=3,
+                label=f"{label}: points and 5-95 %",
+            )
         else:
             offset = -0.25 + 0.5 * (k - 1) / max(len(groups) - 2, 1)
             ax.scatter(

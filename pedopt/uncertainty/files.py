@@ -48,8 +48,10 @@ SOURCES = (
     "seeds",
     "corridor_scatter",
     "risk_target",
+    "calibration",
     "combined",
 )
 """The sources of ``injury_spread.csv``, in the order tables and plots show them."""
 COMBINED_SOURCES = ("near_optimal", "near_optimal_walk", "seeds", "corridor_scatter", "risk_target")
-"""What the combined interval includes (the README and the report say so)."""
+"""What the combined interval includes (the README and the report say so); ``calibration``
+is the same without ``risk_target`` (every design at the nominal 50%-risk moment)."""

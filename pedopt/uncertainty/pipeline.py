@@ -530,6 +530,9 @@ class Analysis:
         weights = np.repeat(w, n_risk) / n_risk
         frame = pd.DataFrame(M, columns=self._moment_columns())
         frame.insert(0, "weight", weights)
+        nominal = pd.DataFrame(self.injury.moments(X), columns=self._moment_columns())
+        nominal.insert(0, "weight", w)
+        atomic_write_csv(self.ckpt / "calibration.csv", nominal)
         atomic_write_csv(self.ckpt / "combined.csv", frame)
 
     # ---------------------------------------------------------------- outputs
@@ -540,6 +543,7 @@ class Analysis:
         scatter = self._table(files.CORRIDOR_SCATTER)
         risk = self._table(files.RISK_TARGET)
         combined = pd.read_csv(self.ckpt / "combined.csv")
+        calibration = pd.read_csv(self.ckpt / "calibration.csv")
         s = self.settings
         n_risk = s.risk_points
         risk_matrix = np.column_stack(
@@ -587,6 +591,13 @@ class Analysis:
                 None,
                 f"the selected design at {n_risk} equiprobable 50%-risk targets "
                 f"(normal, risk_spread = {s.risk_spread}; assumption)",
+            ),
+            (
+                "calibration",
+                calibration[cols].to_numpy(float),
+                calibration["weight"].to_numpy(float),
+                "near-optimal set (evaluated and walked), seeds and corridor scatter (1/3 "
+                "weight each) at the nominal 50%-risk target: the calibration's share",
             ),
             (
                 "combined",
