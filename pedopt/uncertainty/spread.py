@@ -180,7 +180,7 @@ def identifiability(
             verdict = "yes"
             reason = (
                 f"total index {st_max:.3f} >= {st_threshold:g} near the optimum and the "
-                f"near-optimal set spans {near_spread:.2f} <= {spread_threshold:g} of the range"
+                f"near-optimal set spans {near_spread:.3f} <= {spread_threshold:g} of the range"
             )
         else:
             verdict = "no"
@@ -193,7 +193,7 @@ def identifiability(
                 )
             if not narrow:
                 parts.append(
-                    f"near-optimal set spans {near_spread:.2f} > {spread_threshold:g} of the range"
+                    f"near-optimal set spans {near_spread:.3f} > {spread_threshold:g} of the range"
                     if math.isfinite(near_spread)
                     else "no near-optimal set"
                 )
