@@ -34,6 +34,23 @@ def pwl_slopes(xs, ys, n):
 
 
 @_jitable
+def pwl_segment(acc, x, x0, x1, slope):
+    """``acc`` plus the share of x in the segment [x0, x1] of a table, times its slope.
+
+    :func:`pwl_with_slopes` is the sum of these over the table's segments in order,
+    then :func:`pwl_extension`; the compiled kernel sums them the same way for a
+    whole block of designs at once. A zero-width segment (x0 = x1) adds 0.
+    """
+    return acc + slope * np.minimum(np.maximum(x - x0, 0.0), x1 - x0)
+
+
+@_jitable
+def pwl_extension(acc, x, x_last, slope):
+    """``acc`` plus the last slope continued beyond the table's last point ``x_last``."""
+    return acc + slope * np.maximum(x - x_last, 0.0)
+
+
+@_jitable
 def pwl_with_slopes(x, xs, slopes, n):
     """:func:`pwl` from the table's abscissae and precomputed :func:`pwl_slopes`."""
     acc = 0.0 * x
@@ -41,9 +58,9 @@ def pwl_with_slopes(x, xs, slopes, n):
     slope = 0.0 * x
     for k in range(n):
         slope = slopes[k]
-        acc = acc + slope * np.minimum(np.maximum(x - x0, 0.0), xs[k] - x0)
+        acc = pwl_segment(acc, x, x0, xs[k], slope)
         x0 = xs[k]
-    return acc + slope * np.maximum(x - x0, 0.0)
+    return pwl_extension(acc, x, x0, slope)
 
 
 @_jitable
@@ -57,6 +74,25 @@ def pwl(x, xs, ys, n):
 
 
 @_jitable
+def pwl_energy_segment(acc, x, x0, x1, slope):
+    """``acc`` plus the energy of the segment [x0, x1] of slope ``slope`` up to x.
+
+    :func:`pwl_energy` sums these in order, then :func:`pwl_energy_extension`. A
+    zero-width segment of slope 0 adds 0.
+    """
+    dx = x1 - x0
+    c = np.minimum(np.maximum(x - x0, 0.0), dx)
+    return acc + slope * (0.5 * c * c + dx * np.maximum(x - x1, 0.0))
+
+
+@_jitable
+def pwl_energy_extension(acc, x, x_last, slope):
+    """``acc`` plus the energy of the last slope continued beyond ``x_last``."""
+    e = np.maximum(x - x_last, 0.0)
+    return acc + 0.5 * slope * e * e
+
+
+@_jitable
 def pwl_energy(x, xs, ys, n):
     """Integral of :func:`pwl` from 0 to x >= 0 (stored elastic energy)."""
     acc = 0.0 * x
@@ -64,14 +100,11 @@ def pwl_energy(x, xs, ys, n):
     y0 = 0.0
     slope = 0.0 * x
     for k in range(n):
-        dx = xs[k] - x0
-        slope = (ys[k] - y0) / dx
-        c = np.minimum(np.maximum(x - x0, 0.0), dx)
-        acc = acc + slope * (0.5 * c * c + dx * np.maximum(x - xs[k], 0.0))
+        slope = (ys[k] - y0) / (xs[k] - x0)
+        acc = pwl_energy_segment(acc, x, x0, xs[k], slope)
         x0 = xs[k]
         y0 = ys[k]
-    e = np.maximum(x - x0, 0.0)
-    return acc + 0.5 * slope * e * e
+    return pwl_energy_extension(acc, x, x0, slope)
 
 
 @_jitable

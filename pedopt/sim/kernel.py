@@ -1,15 +1,26 @@
-"""Compiled engine: the equations of :mod:`pedopt.sim.numpy_engine`, one design per loop.
+"""Compiled engine: the equations of :mod:`pedopt.sim.numpy_engine`, a block of designs at once.
 
-numba compiles the force laws of :mod:`pedopt.sim.forces` from the same source
-the numpy engine uses; only the chain kinematics are written out here. Designs
-run in parallel threads (``prange``) and never share state, so a diverging
-design cannot touch its neighbours. Tests hold this engine to the numpy
+Designs run in blocks of :data:`LANES` "lanes". Every per-design quantity is stored
+with the lane innermost, and each phase of the step is a loop over the lanes that
+repeats, lane by lane, the reference arithmetic in the reference's order. So a
+design's numbers do not depend on the block it runs in or on its neighbours (a
+diverging lane is frozen and never touches the others), and the batch equals its
+designs one by one to the last bit. The facet contact, most of the work, is one
+branch-free loop over the lanes that LLVM turns into SIMD instructions. Only facets
+that can touch a nose before the bodies move :data:`WINDOW_MARGIN` are visited; the
+window is rebuilt when they have.
+
+numba compiles the force laws of :mod:`pedopt.sim.forces` from the same source the
+numpy engine uses (piecewise-linear tables through their segment functions); only
+the chain kinematics are written out here. Tests hold this engine to the numpy
 reference within 1e-9 relative.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import threading
 
 import numpy as np
 
@@ -22,23 +33,41 @@ from pedopt.sim import forces
 from pedopt.sim.jitcache import ensure_fresh_cache
 from pedopt.sim.types import DIVERGED, STOPPED, Problem, SimulationResult
 
-# Slots of the per-step measurement vector ``out`` (one design, one step).
-OUT_REACTION = 0  # 2 slots: proximal, distal support normal force
-OUT_ARM = 2  # 2 slots: dynamic moment arms
-OUT_RAM_FORCE = 4  # impactor force along w
-OUT_AXIAL_FORCE = 5  # axial (u) component of the contact forces
-OUT_SKIN_ENERGY = 6  # elastic energy in the contact (skin or pad)
-OUT_SUPPORT_ENERGY = 7  # elastic energy in the support springs
-OUT_MAX_PEN = 8  # deepest facet penetration (beyond the radius: through the surface)
-OUT_WEIGHT_W = 9  # sum of m_b * w_cg_b (gravity work)
-OUT_SIZE = 10
+LANES = 8  # designs per block (two AVX2 registers of doubles per lane loop)
+TABLE_SLOTS = 4  # contact-table segments in the vector loop; longer tables take 8, 12, ...
+WINDOW_MARGIN = 1.0e-3  # m: facets this far from touching a nose stay out of the loop
 
-# Slots of the accumulated work vector (J), as numpy_engine.State.work.
+# Slots of the accumulated work (J), as numpy_engine.State.work.
 WORK_RAM, WORK_DAMPING, WORK_FRICTION, WORK_SUPPORT, WORK_SKIN = 0, 1, 2, 3, 4
 WORK_SIZE = 5
 
 # Columns of the stop record.
 STOP_TIME, STOP_DEFLECTION, STOP_MOMENT = 0, 1, 2  # then J totals, then J elastic torques
+
+# Slots of the facet workspace, each one value per lane: the body whose facets are in
+# the loop (trig, parent point and its velocity, angular velocity), the lane's ram, its
+# contact damping, the sums the facets add to, then the contact tables.
+(
+    F_COS,
+    F_SIN,
+    F_PU,
+    F_PW,
+    F_VU,
+    F_VW,
+    F_OMEGA,
+    F_RAM_W,
+    F_DAMPING,
+    F_FORCE_U,
+    F_FORCE_W,
+    F_TORQUE,
+    F_EXCESS_U,
+    F_EXCESS_W,
+    F_EXCESS_T,
+    F_MAX_PEN,
+    F_ENERGY,
+    F_TOUCH,
+) = range(18)
+F_TABLES = 18  # then TABLE_SLOTS-multiple slots each of xs, force slopes, energy slopes
 
 # numba's cache sees edits to this file only; drop it when forces.py or types.py changed
 ensure_fresh_cache(__file__)
@@ -52,194 +81,176 @@ def available() -> bool:
 if numba is not None:
     # numpy error model: a division by zero gives inf/NaN (caught by the divergence
     # checks) instead of a per-division Python exception check
-    _jit = numba.njit(cache=True, error_model="numpy")
-    # inlined into the time loop: no call overhead
-    _inline = numba.njit(cache=True, inline="always", error_model="numpy")
-    _pwl_energy = forces.pwl_energy
-    _pwl_odd = forces.pwl_odd_with_slopes
-    _pwl_odd_energy = forces.pwl_odd_energy
-    _damping_torque = forces.damping_torque
-    _contact_elastic = forces.contact_elastic_force
-    _contact_normal = forces.contact_normal_force
-    _friction = forces.friction_force
-    _support_normal = forces.support_normal_force
-    _support_energy = forces.support_elastic_energy
-    _axial_force = forces.axial_spring_force
-    _axial_energy = forces.axial_spring_energy
+    _options = dict(cache=True, error_model="numpy")
+    # called only from compiled code: no Python or C entry points to build
+    _jit = numba.njit(**_options, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
-    @_inline
-    def _solve(a, b, x, n):
-        """Solve the SPD system a x = b (n x n) by Cholesky; a is overwritten.
+    def _law(func):
+        # a law of forces.py compiled for scalars; small, so LLVM inlines it where called
+        return _jit(func)
 
-        The factor's diagonal is stored inverted, so the solve multiplies instead of
-        dividing; a non-positive pivot (only from a corrupted state) gives NaN, which
-        the divergence check then catches.
-        """
-        for j in range(n):
-            s = a[j, j]
-            for k in range(j):
-                s -= a[j, k] * a[j, k]
-            inv = 1.0 / math.sqrt(s) if s > 0.0 else math.nan
-            a[j, j] = inv
-            for i in range(j + 1, n):
-                s = a[i, j]
-                for k in range(j):
-                    s -= a[i, k] * a[j, k]
-                a[i, j] = s * inv
-        for i in range(n):
-            s = b[i]
-            for k in range(i):
-                s -= a[i, k] * x[k]
-            x[i] = s * a[i, i]
-        for i in range(n - 1, -1, -1):
-            s = x[i]
-            for k in range(i + 1, n):
-                s -= a[k, i] * x[k]
-            x[i] = s * a[i, i]
+    _segment = _law(forces.pwl_segment)
+    _extension = _law(forces.pwl_extension)
+    _energy_segment = _law(forces.pwl_energy_segment)
+    _energy_extension = _law(forces.pwl_energy_extension)
+    _damping_torque = _law(forces.damping_torque)
+    _contact_normal = _law(forces.contact_normal_force)
+    _friction = _law(forces.friction_force)
+    _support_normal = _law(forces.support_normal_force)
+    _support_energy = _law(forces.support_elastic_energy)
+    _axial_force = _law(forces.axial_spring_force)
+    _axial_energy = _law(forces.axial_spring_energy)
 
-    @_inline
-    def _pose(q, link_local, cs, sn, links, parent, nb):
-        """Body trig, world links and parent points of coordinates q."""
-        for b in range(nb):
-            cs[b] = math.cos(q[2 + b])
-            sn[b] = math.sin(q[2 + b])
-        parent[0, 0] = parent[1, 0] = q[0]
-        parent[0, 1] = parent[1, 1] = q[1]
-        for k in range(1, nb - 1):
-            lu = cs[k] * link_local[k - 1, 0] - sn[k] * link_local[k - 1, 1]
-            lw = sn[k] * link_local[k - 1, 0] + cs[k] * link_local[k - 1, 1]
-            links[k - 1, 0] = lu
-            links[k - 1, 1] = lw
-            parent[k + 1, 0] = parent[k, 0] + lu
-            parent[k + 1, 1] = parent[k, 1] + lw
-
-    @_inline
-    def _parent_velocity(v, links, pv, nb):
-        pv[0, 0] = pv[1, 0] = v[0]
-        pv[0, 1] = pv[1, 1] = v[1]
-        for k in range(1, nb - 1):
-            pv[k + 1, 0] = pv[k, 0] - v[2 + k] * links[k - 1, 1]
-            pv[k + 1, 1] = pv[k, 1] + v[2 + k] * links[k - 1, 0]
+    # ------------------------------------------------------------------ facet contact
 
     @_jit
-    def _theta_diagonal(m, inertia, cg_local, link_local):
-        """Constant diagonal of the angle block (rotations keep every length)."""
+    def _facet_pass(
+        fw, lanes, tslots, facet_local, facet_area, lo, hi, nose, radius, ram_v, mu, v_reg
+    ):
+        """Facets lo..hi of the body in the workspace against one nose, in every lane.
+
+        The loop over the lanes is branch-free with every workspace access at a fixed
+        offset, so LLVM vectorises it. A facet beside the nose or clear of it (as the
+        reference skips it) and a facet out of contact add exactly nothing. Contact
+        damping and friction are evaluated as in the reference, also when they are 0.
+        """
+        W = len(lanes)
+        PM = len(tslots)
+        r2 = radius * radius
+        cx = F_TABLES * W
+        cs = (F_TABLES + PM) * W
+        for f in range(lo, hi):
+            a0 = facet_local[f, 0]
+            a1 = facet_local[f, 1]
+            area = facet_area[f]
+            for w in range(W):
+                c = fw[F_COS * W + w]
+                s = fw[F_SIN * W + w]
+                ru = c * a0 - s * a1
+                rw = s * a0 + c * a1
+                du = fw[F_PU * W + w] + ru - nose
+                dw = fw[F_PW * W + w] + rw - fw[F_RAM_W * W + w]
+                d2 = du * du + dw * dw
+                skip = (du >= radius) | (du <= -radius) | ((dw > 0.0) & (d2 >= r2))
+                dist = math.sqrt(d2)
+                pen = radius - dist
+                # past the nose axis counts as deeper than the radius: through the surface
+                depth = radius + dist if dw <= 0.0 else pen
+                deepest = fw[F_MAX_PEN * W + w]
+                fw[F_MAX_PEN * W + w] = depth if (not skip) & (depth > deepest) else deepest
+                on = (not skip) & (pen > 0.0)
+                nu = du / dist
+                nw = dw / dist
+                # forces.contact_elastic_force: the table at max(pen, 0), times the area;
+                # the leading zero-width segments of a short table add exactly 0
+                x = np.maximum(pen, 0.0)
+                acc = 0.0 * x
+                x0 = 0.0 * fw[cx + w]
+                slope = 0.0 * x
+                for k in range(PM):
+                    slope = fw[cs + k * W + w]
+                    x1 = fw[cx + k * W + w]
+                    acc = _segment(acc, x, x0, x1, slope)
+                    x0 = x1
+                f_el = _extension(acc, x, x0, slope) * area
+                vu = fw[F_VU * W + w] - fw[F_OMEGA * W + w] * rw
+                vw = fw[F_VW * W + w] + fw[F_OMEGA * W + w] * ru - ram_v
+                rate = -(vu * nu + vw * nw)
+                f_n = _contact_normal(f_el, pen, rate, fw[F_DAMPING * W + w], area)
+                slip = -vu * nw + vw * nu
+                f_t = _friction(slip, f_n, mu, v_reg)
+                excess = f_n - f_el  # the dissipative part of the normal force
+                fu = f_n * nu - f_t * nw
+                fv = f_n * nw + f_t * nu
+                xu = excess * nu - f_t * nw
+                xv = excess * nw + f_t * nu
+                fu = fu if on else 0.0
+                fv = fv if on else 0.0
+                xu = xu if on else 0.0
+                xv = xv if on else 0.0
+                touched = fw[F_TOUCH * W + w]
+                fw[F_TOUCH * W + w] = 1.0 if on & (f_n > 0.0) else touched
+                fw[F_FORCE_U * W + w] += fu
+                fw[F_FORCE_W * W + w] += fv
+                fw[F_TORQUE * W + w] += ru * fv - rw * fu
+                fw[F_EXCESS_U * W + w] += xu
+                fw[F_EXCESS_W * W + w] += xv
+                fw[F_EXCESS_T * W + w] += ru * xv - rw * xu
+
+    @_jit
+    def _facet_energy(fw, lanes, tslots, facet_local, facet_area, lo, hi, noses, radius):
+        """Elastic energy of the contact of facets lo..hi, added to the lanes' F_ENERGY."""
+        W = len(lanes)
+        PM = len(tslots)
+        cx = F_TABLES * W
+        ce = (F_TABLES + 2 * PM) * W
+        r2 = radius * radius
+        for f in range(lo, hi):
+            a0 = facet_local[f, 0]
+            a1 = facet_local[f, 1]
+            area = facet_area[f]
+            for kn in range(noses.shape[0]):
+                nose = noses[kn]
+                for w in range(W):
+                    c = fw[F_COS * W + w]
+                    s = fw[F_SIN * W + w]
+                    ru = c * a0 - s * a1
+                    rw = s * a0 + c * a1
+                    du = fw[F_PU * W + w] + ru - nose
+                    dw = fw[F_PW * W + w] + rw - fw[F_RAM_W * W + w]
+                    d2 = du * du + dw * dw
+                    skip = (du >= radius) | (du <= -radius) | ((dw > 0.0) & (d2 >= r2))
+                    pen = radius - math.sqrt(d2)
+                    on = (not skip) & (pen > 0.0)
+                    # forces.pwl_energy(pen, xs, ys, n), with its slopes taken once per design
+                    acc = 0.0 * pen
+                    x0 = 0.0
+                    slope = 0.0 * pen
+                    for k in range(PM):
+                        slope = fw[ce + k * W + w]
+                        x1 = fw[cx + k * W + w]
+                        acc = _energy_segment(acc, pen, x0, x1, slope)
+                        x0 = x1
+                    e = area * _energy_extension(acc, pen, x0, slope)
+                    fw[F_ENERGY * W + w] += e if on else 0.0
+
+    # ------------------------------------------------------------------ chain
+
+    @numba.njit(**_options)
+    def _chain_constants(m, inertia, cg_local, link_local):
+        """The angle block's constant diagonal (rotations keep every length), mass beyond."""
         nb = m.shape[0]
         diag = np.empty(nb)
-        tail = 0.0
+        tail = np.zeros(nb)
+        acc = 0.0
         for j in range(nb - 1, -1, -1):
             diag[j] = inertia[j] + m[j] * (cg_local[j, 0] ** 2 + cg_local[j, 1] ** 2)
             if 1 <= j <= nb - 2:
-                diag[j] += tail * (link_local[j - 1, 0] ** 2 + link_local[j - 1, 1] ** 2)
-            tail += m[j]
-        return diag
+                diag[j] += acc * (link_local[j - 1, 0] ** 2 + link_local[j - 1, 1] ** 2)
+            tail[j] = acc
+            acc += m[j]
+        return diag, tail
 
-    @_inline
-    def _mass_matrix(mm, m, tail, diag, rcg, links, nb):
-        """The chain's mass matrix from its sparsity (see numpy_engine.mass_matrix)."""
-        mtot = tail[0] + m[0]
-        d = nb + 2
-        for i in range(d):
-            for j in range(d):
-                mm[i, j] = 0.0
-        mm[0, 0] = mtot
-        mm[1, 1] = mtot
-        for j in range(nb):
-            cu = -m[j] * rcg[j, 1]
-            cw = m[j] * rcg[j, 0]
-            if 1 <= j <= nb - 2:
-                cu -= tail[j] * links[j - 1, 1]
-                cw += tail[j] * links[j - 1, 0]
-            mm[0, 2 + j] = mm[2 + j, 0] = cu
-            mm[1, 2 + j] = mm[2 + j, 1] = cw
-            mm[2 + j, 2 + j] = diag[j]
-            if j == 0 or j > nb - 2:
-                continue
-            au = links[j - 1, 0]
-            aw = links[j - 1, 1]
-            for k in range(j + 1, nb):
-                val = m[k] * (au * rcg[k, 0] + aw * rcg[k, 1])
-                if k <= nb - 2:
-                    val += tail[k] * (au * links[k - 1, 0] + aw * links[k - 1, 1])
-                mm[2 + j, 2 + k] = mm[2 + k, 2 + j] = val
+    # ------------------------------------------------------------------ one block
 
     @_jit
-    def _kinetic(v, mm, d):
-        e = 0.0
-        for i in range(d):
-            row = 0.0
-            for j in range(d):
-                row += mm[i, j] * v[j]
-            e += v[i] * row
-        return 0.5 * e
-
-    @numba.njit(cache=True, parallel=True, error_model="numpy")
-    def _run(
-        q0,
-        ram_w0,
-        support_u0,
-        rxs,
-        rys,
-        rslopes,
-        damping,
-        rate_limits,
-        cxs,
-        cys,
-        cslopes,
-        c_damping,
-        stops,
-        m,
-        inertia,
-        cg_local,
-        link_local,
-        facet_local,
-        facet_range,
-        facet_area,
-        support_local,
-        support_body,
-        grip_local,
-        grip_body,
-        grip_u0,
-        nose_u,
-        plate_w,
-        friction,
-        at_contact,
-        k_axial,
-        c_axial,
-        gap_axial,
-        scalars,
-        bilateral,
-        travel,
-        velocity,
-        n_steps,
-        every,
-        support,
-        rate_exp,
-        max_angle,
-        max_rate,
-        tare,
-        r_defl,
-        r_force,
-        r_support,
-        r_axial,
-        r_reac,
-        r_arm,
-        r_mom,
-        r_ang,
-        r_el,
-        r_dmp,
-        r_en,
-        status,
-        stop_out,
+    def _block(
+        i0, nl, W, lanes, tslots, q0, ram_w0, support_u0, rxs, rys, rslopes, damping,
+        rate_limits, cxs, cys, cslopes, c_damping, stops, m, inertia, cg_local, link_local,
+        facet_local, facet_range, facet_area, support_local, support_body, grip_local,
+        grip_body, grip_u0, nose_u, plate_w, friction, at_contact, k_axial, c_axial,
+        gap_axial, scalars, bilateral, travel, velocity, n_steps, every, support, rate_exp,
+        max_angle, max_rate, tare, diag, tail, r_defl, r_force, r_support, r_axial, r_reac,
+        r_arm, r_mom, r_ang, r_el, r_dmp, r_en, status, stop_out,
     ):
-        n = q0.shape[0]
+        """Designs i0 .. i0 + nl - 1 in the lanes of one block, to their ends."""
+        PM = len(tslots)
         nb = m.shape[0]
         nj = nb - 1
         d = nb + 2
-        nf = facet_local.shape[0]
         nk = nose_u.shape[0]
-        K = rxs.shape[2]
         P = cxs.shape[1]
+        K = rxs.shape[2]
         (
             radius,
             roller_radius,
@@ -252,251 +263,457 @@ if numba is not None:
             gravity,
             dt,
         ) = scalars
-        diag = _theta_diagonal(m, inertia, cg_local, link_local)
-        tail = np.zeros(nb)
-        acc_m = 0.0
-        for j in range(nb - 1, -1, -1):
-            tail[j] = acc_m
-            acc_m += m[j]
-        for i in numba.prange(n):
-            q = q0[i].copy()
-            v = np.zeros(d)
-            qn = np.zeros(d)
-            vn = np.zeros(d)
-            out = np.zeros(OUT_SIZE)
-            mm = np.zeros((d, d))
-            gen = np.zeros(d)
-            acc = np.zeros(d)
-            cs = np.zeros(nb)
-            sn = np.zeros(nb)
-            links = np.zeros((max(nb - 2, 1), 2))
-            parent = np.zeros((nb, 2))
-            pv = np.zeros((nb, 2))
-            pvn = np.zeros((nb, 2))
-            rcg = np.zeros((nb, 2))
-            bf = np.zeros((nb, 2))
-            bt = np.zeros(nb)
-            phi = np.zeros(nj)
-            phid = np.zeros(nj)
-            el = np.zeros(nj)
-            dm = np.zeros(nj)
-            fr = np.zeros((nf, 2))  # facet offsets from their parent points
-            unit = np.zeros((nk, nf, 2))
-            excess = np.zeros((nk, nf))
-            ftan = np.zeros((nk, nf))
-            s_r = np.zeros((2, 2))
-            s_lever = np.zeros((2, 2))
-            s_fric = np.zeros(2)
-            s_nex = np.zeros(2)
-            s_aex = np.zeros(2)
-            g_r = np.zeros((nk, 2))
-            g_ex = np.zeros(nk)
-            touching = np.zeros(nk, dtype=np.bool_)
-            work = np.zeros(WORK_SIZE)
-            e0 = np.zeros(4)
-            wsum0 = 0.0
-            tare0 = 0.0
-            tare1 = 0.0
-            prev_m = -math.inf
-            prev_tot = np.zeros(nj)
-            prev_el = np.zeros(nj)
-            active = True
-            for step in range(n_steps + 1):
-                t = step * dt
-                ram_w = ram_w0[i] + travel[step]
-                ram_v = velocity[step]
-                record = step % every == 0
-                # ---------------------------------------------------------- kinematics
-                _pose(q, link_local, cs, sn, links, parent, nb)
-                _parent_velocity(v, links, pv, nb)
-                for b in range(nb):
-                    rcg[b, 0] = cs[b] * cg_local[b, 0] - sn[b] * cg_local[b, 1]
-                    rcg[b, 1] = sn[b] * cg_local[b, 0] + cs[b] * cg_local[b, 1]
-                _mass_matrix(mm, m, tail, diag, rcg, links, nb)
-                # ---------------------------------------------------------- inertia, gravity
+        # a spare lane repeats the block's first design; it never writes a result
+        di = np.empty(W, dtype=np.int64)
+        active = np.zeros(W, dtype=np.bool_)
+        for w in range(W):
+            di[w] = i0 + w if w < nl else i0
+            active[w] = w < nl
+        # the contact tables, led by zero-width segments up to PM slots (they add 0)
+        fw = np.zeros((F_TABLES + 3 * PM) * W)
+        cx = F_TABLES * W
+        cf = (F_TABLES + PM) * W
+        ce = (F_TABLES + 2 * PM) * W
+        linear = True
+        for w in range(W):
+            i = di[w]
+            x0 = 0.0
+            y0 = 0.0
+            for k in range(P):
+                slot = (PM - P + k) * W + w
+                fw[cx + slot] = cxs[i, k]
+                fw[cf + slot] = cslopes[i, k]
+                # forces.pwl_energy's own slope expression
+                fw[ce + slot] = (cys[i, k] - y0) / (cxs[i, k] - x0)
+                x0 = cxs[i, k]
+                y0 = cys[i, k]
+            fw[F_DAMPING * W + w] = c_damping[i]
+            for k in range(nj):
+                linear = linear and rate_limits[i, k] == math.inf
+        q = np.empty((d, W))
+        v = np.zeros((d, W))
+        for j in range(d):
+            for w in range(W):
+                q[j, w] = q0[di[w], j]
+        qn = np.empty((d, W))
+        vn = np.empty((d, W))
+        cs = np.empty((nb, W))
+        sn = np.empty((nb, W))
+        links = np.zeros((max(nb - 2, 1), 2, W))
+        parent = np.empty((nb, 2, W))
+        pv = np.empty((nb, 2, W))
+        pvn = np.empty((nb, 2, W))
+        rcg = np.empty((nb, 2, W))
+        bf = np.empty((nb, 2, W))
+        bt = np.empty((nb, W))
+        excess = np.zeros((nb, 3, W))
+        mm = np.empty((d, d, W))
+        gen = np.empty((d, W))
+        acc = np.empty((d, W))
+        phi = np.empty((nj, W))
+        phid = np.empty((nj, W))
+        el = np.empty((nj, W))
+        dm = np.empty((nj, W))
+        s_r = np.empty((2, 2, W))
+        s_lw = np.empty((2, W))
+        s_fric = np.empty((2, W))
+        s_nex = np.empty((2, W))
+        s_aex = np.empty((2, W))
+        reac = np.empty((2, W))
+        arm = np.empty((2, W))
+        g_r = np.empty((nk, 2, W))
+        g_ex = np.zeros((nk, W))
+        touched = np.zeros((nk, W), dtype=np.bool_)
+        work = np.zeros((WORK_SIZE, W))
+        e0 = np.zeros((4, W))
+        wsum = np.empty(W)
+        wsum0 = np.zeros(W)
+        tare0 = np.zeros(W)
+        tare1 = np.zeros(W)
+        prev_m = np.full(W, -math.inf)
+        prev_tot = np.zeros((nj, W))
+        prev_el = np.zeros((nj, W))
+        ram_w = np.empty(W)
+        ram_force = np.empty(W)
+        axial_force = np.empty(W)
+        skin_energy = np.empty(W)
+        support_energy = np.empty(W)
+        restraint_e = np.zeros(W)
+        kin = np.zeros(W)
+        # the facet window: each body's facets farthest from its parent point
+        reach = np.zeros(nb)
+        for b in range(nb):
+            for f in range(facet_range[b], facet_range[b + 1]):
+                r = math.sqrt(facet_local[f, 0] ** 2 + facet_local[f, 1] ** 2)
+                reach[b] = max(reach[b], r)
+        win = np.zeros((nb, 2), dtype=np.int64)
+        axial = np.zeros(2, dtype=np.bool_)
+        for j in range(2):
+            axial[j] = k_axial[j] != 0.0 or c_axial[j] != 0.0
+        ref = np.zeros((nb, 3, W))
+        ref_ram = np.zeros(W)
+        mtot = tail[0] + m[0]
+        half_margin = 0.5 * WINDOW_MARGIN
+        wide = radius + WINDOW_MARGIN
+        for step in range(n_steps + 1):
+            t = step * dt
+            ram_v = velocity[step]
+            record = step % every == 0
+            for w in range(W):
+                ram_w[w] = ram_w0[di[w]] + travel[step]
+                fw[F_RAM_W * W + w] = ram_w[w]
+            # ---------------------------------------------------------- kinematics
+            for b in range(nb):
+                for w in range(W):
+                    cs[b, w] = math.cos(q[2 + b, w])
+                    sn[b, w] = math.sin(q[2 + b, w])
+            for w in range(W):
+                parent[0, 0, w] = parent[1, 0, w] = q[0, w]
+                parent[0, 1, w] = parent[1, 1, w] = q[1, w]
+                pv[0, 0, w] = pv[1, 0, w] = v[0, w]
+                pv[0, 1, w] = pv[1, 1, w] = v[1, w]
+            for k in range(1, nb - 1):
+                for w in range(W):
+                    lu = cs[k, w] * link_local[k - 1, 0] - sn[k, w] * link_local[k - 1, 1]
+                    lw = sn[k, w] * link_local[k - 1, 0] + cs[k, w] * link_local[k - 1, 1]
+                    links[k - 1, 0, w] = lu
+                    links[k - 1, 1, w] = lw
+                    parent[k + 1, 0, w] = parent[k, 0, w] + lu
+                    parent[k + 1, 1, w] = parent[k, 1, w] + lw
+                    pv[k + 1, 0, w] = pv[k, 0, w] - v[2 + k, w] * lw
+                    pv[k + 1, 1, w] = pv[k, 1, w] + v[2 + k, w] * lu
+            for b in range(nb):
+                for w in range(W):
+                    rcg[b, 0, w] = cs[b, w] * cg_local[b, 0] - sn[b, w] * cg_local[b, 1]
+                    rcg[b, 1, w] = sn[b, w] * cg_local[b, 0] + cs[b, w] * cg_local[b, 1]
+            # ---------------------------------------------------------- mass matrix
+            # from the chain's sparsity (see numpy_engine.mass_matrix)
+            for r in range(d):
+                for c in range(d):
+                    for w in range(W):
+                        mm[r, c, w] = 0.0
+            for w in range(W):
+                mm[0, 0, w] = mtot
+                mm[1, 1, w] = mtot
+            for j in range(nb):
+                inner = 1 <= j <= nb - 2
+                for w in range(W):
+                    cu = -m[j] * rcg[j, 1, w]
+                    cw = m[j] * rcg[j, 0, w]
+                    if inner:
+                        cu -= tail[j] * links[j - 1, 1, w]
+                        cw += tail[j] * links[j - 1, 0, w]
+                    mm[0, 2 + j, w] = mm[2 + j, 0, w] = cu
+                    mm[1, 2 + j, w] = mm[2 + j, 1, w] = cw
+                    mm[2 + j, 2 + j, w] = diag[j]
+                if not inner:
+                    continue
+                for k in range(j + 1, nb):
+                    for w in range(W):
+                        au = links[j - 1, 0, w]
+                        aw = links[j - 1, 1, w]
+                        val = m[k] * (au * rcg[k, 0, w] + aw * rcg[k, 1, w])
+                        if k <= nb - 2:
+                            val += tail[k] * (au * links[k - 1, 0, w] + aw * links[k - 1, 1, w])
+                        mm[2 + j, 2 + k, w] = mm[2 + k, 2 + j, w] = val
+            # ---------------------------------------------------------- inertia, gravity
+            # velocity-product (centripetal) forces and the weights, at the CGs
+            for w in range(W):
                 pu = 0.0
                 pw = 0.0
-                wsum = 0.0
+                total = 0.0
                 for b in range(nb):
                     if b >= 2:
-                        w2 = v[2 + b - 1] * v[2 + b - 1]
-                        pu += w2 * links[b - 2, 0]
-                        pw += w2 * links[b - 2, 1]
-                    w2 = v[2 + b] * v[2 + b]
-                    fu = m[b] * (w2 * rcg[b, 0] + pu)
-                    fw = m[b] * (w2 * rcg[b, 1] + pw) + m[b] * gravity
-                    bf[b, 0] = fu
-                    bf[b, 1] = fw
-                    bt[b] = rcg[b, 0] * fw - rcg[b, 1] * fu
-                    wsum += m[b] * (parent[b, 1] + rcg[b, 1])
-                # ---------------------------------------------------------- contact
-                ram_force = 0.0
-                axial_force = 0.0
-                skin_energy = 0.0
-                max_pen = -math.inf
-                for kn in range(nk):
-                    touching[kn] = False
+                        w2 = v[2 + b - 1, w] * v[2 + b - 1, w]
+                        pu += w2 * links[b - 2, 0, w]
+                        pw += w2 * links[b - 2, 1, w]
+                    w2 = v[2 + b, w] * v[2 + b, w]
+                    fu = m[b] * (w2 * rcg[b, 0, w] + pu)
+                    fv = m[b] * (w2 * rcg[b, 1, w] + pw) + m[b] * gravity
+                    bf[b, 0, w] = fu
+                    bf[b, 1, w] = fv
+                    bt[b, w] = rcg[b, 0, w] * fv - rcg[b, 1, w] * fu
+                    total += m[b] * (parent[b, 1, w] + rcg[b, 1, w])
+                wsum[w] = total
+            # ---------------------------------------------------------- the facet window
+            # a facet left out is, in every active lane and for every nose, at least
+            # radius + margin beside it, or more than margin above its axis and radius +
+            # margin from it: until a body point moves margin relative to the nose (bound
+            # below by parent-point travel plus rotation times reach), the reference
+            # skips it too. Rebuilt when some lane's bound reaches half the margin.
+            rebuild = step == 0
+            for w in range(W):
+                if rebuild or not active[w]:
+                    continue
+                moved_ram = abs(ram_w[w] - ref_ram[w])
                 for b in range(nb):
-                    c = cs[b]
-                    s_ = sn[b]
-                    fbu = 0.0
-                    fbw = 0.0
-                    tb = 0.0
+                    moved = (
+                        abs(parent[b, 0, w] - ref[b, 0, w])
+                        + abs(parent[b, 1, w] - ref[b, 1, w])
+                        + abs(q[2 + b, w] - ref[b, 2, w]) * reach[b]
+                        + moved_ram
+                    )
+                    if not moved <= half_margin:
+                        rebuild = True
+            if rebuild:
+                for b in range(nb):
+                    lo = facet_range[b + 1]
+                    hi = facet_range[b]
                     for f in range(facet_range[b], facet_range[b + 1]):
-                        ru = c * facet_local[f, 0] - s_ * facet_local[f, 1]
-                        rw = s_ * facet_local[f, 0] + c * facet_local[f, 1]
-                        fr[f, 0] = ru
-                        fr[f, 1] = rw
-                        for kn in range(nk):
-                            excess[kn, f] = 0.0
-                            ftan[kn, f] = 0.0
-                            du = parent[b, 0] + ru - nose_u[kn]
-                            if du >= radius or du <= -radius:
-                                continue  # beside the nose: cannot touch it or pass its axis
-                            dw = parent[b, 1] + rw - ram_w
-                            d2 = du * du + dw * dw
-                            if dw > 0.0 and d2 >= radius * radius:
-                                continue  # clear of the nose: no force, not past its axis
-                            dist = math.sqrt(d2)
-                            pen = radius - dist
-                            depth = radius + dist if dw <= 0.0 else pen
-                            if depth > max_pen:
-                                max_pen = depth
-                            if pen <= 0.0:
+                        keep = False
+                        for w in range(W):
+                            if not active[w]:
                                 continue
-                            nu = du / dist
-                            nw = dw / dist
-                            unit[kn, f, 0] = nu
-                            unit[kn, f, 1] = nw
-                            vu = pv[b, 0] - v[2 + b] * rw
-                            vw = pv[b, 1] + v[2 + b] * ru - ram_v
-                            rate = -(vu * nu + vw * nw)
-                            f_el = _contact_elastic(pen, cxs[i], cslopes[i], P, facet_area[f])
-                            f_n = _contact_normal(f_el, pen, rate, c_damping[i], facet_area[f])
-                            slip = -vu * nw + vw * nu
-                            f_t = _friction(slip, f_n, mu_contact, v_reg)
-                            excess[kn, f] = f_n - f_el
-                            ftan[kn, f] = f_t
-                            if f_n > 0.0:
-                                touching[kn] = True
-                            fu = f_n * nu - f_t * nw
-                            fw = f_n * nw + f_t * nu
-                            fbu += fu
-                            fbw += fw
-                            tb += ru * fw - rw * fu
-                            if record:
-                                skin_energy += facet_area[f] * _pwl_energy(pen, cxs[i], cys[i], P)
-                    bf[b, 0] += fbu
-                    bf[b, 1] += fbw
-                    bt[b] += tb
-                    ram_force += fbw
-                    axial_force += fbu
-                # the grip: while a nose touches, the surface point under it is held axially
+                            ru = cs[b, w] * facet_local[f, 0] - sn[b, w] * facet_local[f, 1]
+                            rw = sn[b, w] * facet_local[f, 0] + cs[b, w] * facet_local[f, 1]
+                            dw = parent[b, 1, w] + rw - ram_w[w]
+                            for kn in range(nk):
+                                du = parent[b, 0, w] + ru - nose_u[kn]
+                                far = abs(du) >= wide or (
+                                    dw > WINDOW_MARGIN and du * du + dw * dw >= wide * wide
+                                )
+                                keep = keep or not far
+                        if keep:
+                            lo = min(lo, f)
+                            hi = max(hi, f + 1)
+                    win[b, 0] = lo
+                    win[b, 1] = max(hi, lo)
+                    for w in range(W):
+                        ref[b, 0, w] = parent[b, 0, w]
+                        ref[b, 1, w] = parent[b, 1, w]
+                        ref[b, 2, w] = q[2 + b, w]
+                for w in range(W):
+                    ref_ram[w] = ram_w[w]
+            # ---------------------------------------------------------- facet contact
+            # with two noses a body's facets meet the first nose, then the second
+            for w in range(W):
+                fw[F_MAX_PEN * W + w] = -math.inf
+                fw[F_ENERGY * W + w] = 0.0
+                ram_force[w] = 0.0
+                axial_force[w] = 0.0
                 for kn in range(nk):
-                    b = grip_body[kn]
-                    ru = cs[b] * grip_local[kn, 0] - sn[b] * grip_local[kn, 1]
-                    rw = sn[b] * grip_local[kn, 0] + cs[b] * grip_local[kn, 1]
-                    g_r[kn, 0] = ru
-                    g_r[kn, 1] = rw
-                    g_ex[kn] = 0.0
-                    if not touching[kn]:
+                    touched[kn, w] = False
+            for b in range(nb):
+                for w in range(W):
+                    fw[F_COS * W + w] = cs[b, w]
+                    fw[F_SIN * W + w] = sn[b, w]
+                    fw[F_PU * W + w] = parent[b, 0, w]
+                    fw[F_PW * W + w] = parent[b, 1, w]
+                    fw[F_VU * W + w] = pv[b, 0, w]
+                    fw[F_VW * W + w] = pv[b, 1, w]
+                    fw[F_OMEGA * W + w] = v[2 + b, w]
+                    fw[F_FORCE_U * W + w] = 0.0
+                    fw[F_FORCE_W * W + w] = 0.0
+                    fw[F_TORQUE * W + w] = 0.0
+                    fw[F_EXCESS_U * W + w] = 0.0
+                    fw[F_EXCESS_W * W + w] = 0.0
+                    fw[F_EXCESS_T * W + w] = 0.0
+                lo = win[b, 0]
+                hi = win[b, 1]
+                if hi > lo:
+                    for kn in range(nk):
+                        for w in range(W):
+                            fw[F_TOUCH * W + w] = 0.0
+                        _facet_pass(
+                            fw, lanes, tslots, facet_local, facet_area, lo, hi, nose_u[kn],
+                            radius, ram_v, mu_contact, v_reg,
+                        )
+                        for w in range(W):
+                            touched[kn, w] = touched[kn, w] or fw[F_TOUCH * W + w] != 0.0
+                    if record:
+                        _facet_energy(
+                            fw, lanes, tslots, facet_local, facet_area, lo, hi, nose_u, radius
+                        )
+                for w in range(W):
+                    fu = fw[F_FORCE_U * W + w]
+                    fv = fw[F_FORCE_W * W + w]
+                    bf[b, 0, w] += fu
+                    bf[b, 1, w] += fv
+                    bt[b, w] += fw[F_TORQUE * W + w]
+                    ram_force[w] += fv
+                    axial_force[w] += fu
+                    excess[b, 0, w] = fw[F_EXCESS_U * W + w]
+                    excess[b, 1, w] = fw[F_EXCESS_W * W + w]
+                    excess[b, 2, w] = fw[F_EXCESS_T * W + w]
+            # the grip: while a nose touches, the surface point under it is held axially
+            for w in range(W):
+                skin_energy[w] = fw[F_ENERGY * W + w]
+            for kn in range(nk):
+                b = grip_body[kn]
+                for w in range(W):
+                    ru = cs[b, w] * grip_local[kn, 0] - sn[b, w] * grip_local[kn, 1]
+                    rw = sn[b, w] * grip_local[kn, 0] + cs[b, w] * grip_local[kn, 1]
+                    g_r[kn, 0, w] = ru
+                    g_r[kn, 1, w] = rw
+                    g_ex[kn, w] = 0.0
+                    if not touched[kn, w]:
                         continue
-                    x = parent[b, 0] + ru - grip_u0[i, kn]
-                    vu = pv[b, 0] - v[2 + b] * rw
+                    x = parent[b, 0, w] + ru - grip_u0[di[w], kn]
+                    vu = pv[b, 0, w] - v[2 + b, w] * rw
                     fg = _axial_force(x, vu, k_grip, c_grip, 0.0)
-                    g_ex[kn] = fg - _axial_force(x, 0.0, k_grip, 0.0, 0.0)
-                    bf[b, 0] += fg
-                    bt[b] -= rw * fg
+                    g_ex[kn, w] = fg - _axial_force(x, 0.0, k_grip, 0.0, 0.0)
+                    bf[b, 0, w] += fg
+                    bt[b, w] -= rw * fg
                     if record:
-                        skin_energy += _axial_energy(x, k_grip, 0.0)
-                # ---------------------------------------------------------- supports
-                support_energy = 0.0
-                for j in range(2):
-                    b = support_body[j]
-                    ru = cs[b] * support_local[j, 0] - sn[b] * support_local[j, 1]
-                    rw = sn[b] * support_local[j, 0] + cs[b] * support_local[j, 1]
-                    s_r[j, 0] = ru
-                    s_r[j, 1] = rw
-                    vu = pv[b, 0] - v[2 + b] * rw
-                    vw = pv[b, 1] + v[2 + b] * ru
-                    depth = parent[b, 1] + rw + roller_radius - plate_w[j]
+                        skin_energy[w] += _axial_energy(x, k_grip, 0.0)
+            # ---------------------------------------------------------- supports
+            for w in range(W):
+                support_energy[w] = 0.0
+            for j in range(2):
+                b = support_body[j]
+                nose = nose_u[0] if j == 0 else nose_u[nk - 1]
+                for w in range(W):
+                    ru = cs[b, w] * support_local[j, 0] - sn[b, w] * support_local[j, 1]
+                    rw = sn[b, w] * support_local[j, 0] + cs[b, w] * support_local[j, 1]
+                    s_r[j, 0, w] = ru
+                    s_r[j, 1, w] = rw
+                    vu = pv[b, 0, w] - v[2 + b, w] * rw
+                    vw = pv[b, 1, w] + v[2 + b, w] * ru
+                    depth = parent[b, 1, w] + rw + roller_radius - plate_w[j]
                     fn = _support_normal(depth, vw, k_normal, c_normal, bilateral)
-                    s_nex[j] = fn - _support_normal(depth, 0.0, k_normal, 0.0, bilateral)
-                    lu = ru
+                    s_nex[j, w] = fn - _support_normal(depth, 0.0, k_normal, 0.0, bilateral)
+                    # a sliding roller is loaded at its contact point, a rolling one at the axle
                     lw = rw + roller_radius if at_contact[j] else rw
-                    s_lever[j, 0] = lu
-                    s_lever[j, 1] = lw
-                    slide = pv[b, 0] - v[2 + b] * lw
+                    s_lw[j, w] = lw
+                    slide = pv[b, 0, w] - v[2 + b, w] * lw
                     ft = _friction(slide, abs(fn), friction[j], v_reg)
-                    s_fric[j] = ft
-                    x = parent[b, 0] + ru - support_u0[i, j]
-                    fa = _axial_force(x, vu, k_axial[j], c_axial[j], gap_axial[j])
-                    s_aex[j] = fa - _axial_force(x, 0.0, k_axial[j], 0.0, gap_axial[j])
-                    bf[b, 0] += fa + ft
-                    bf[b, 1] -= fn
-                    bt[b] += ru * -fn - rw * fa + (-lw * ft)
-                    out[OUT_REACTION + j] = fn
-                    nose = nose_u[0] if j == 0 else nose_u[nk - 1]
-                    out[OUT_ARM + j] = abs(nose - (parent[b, 0] + ru))
+                    s_fric[j, w] = ft
+                    x = parent[b, 0, w] + ru - support_u0[di[w], j]
+                    fa = 0.0
+                    s_aex[j, w] = 0.0
+                    if axial[j]:  # else the axial spring's force is exactly 0
+                        fa = _axial_force(x, vu, k_axial[j], c_axial[j], gap_axial[j])
+                        s_aex[j, w] = fa - _axial_force(x, 0.0, k_axial[j], 0.0, gap_axial[j])
+                    bf[b, 0, w] += fa + ft
+                    bf[b, 1, w] -= fn
+                    bt[b, w] += ru * -fn - rw * fa + (-lw * ft)
+                    reac[j, w] = fn
+                    arm[j, w] = abs(nose - (parent[b, 0, w] + ru))
                     if record:
-                        support_energy += _support_energy(depth, k_normal, bilateral)
-                        support_energy += _axial_energy(x, k_axial[j], gap_axial[j])
-                # ---------------------------------------------------------- generalised forces
+                        support_energy[w] += _support_energy(depth, k_normal, bilateral)
+                        if axial[j]:
+                            support_energy[w] += _axial_energy(x, k_axial[j], gap_axial[j])
+            # ---------------------------------------------------------- generalised forces
+            for w in range(W):
                 gu = 0.0
                 gw = 0.0
                 for b in range(nb):
-                    gu += bf[b, 0]
-                    gw += bf[b, 1]
-                    gen[2 + b] = bt[b]
-                gen[0] = gu
-                gen[1] = gw
+                    gu += bf[b, 0, w]
+                    gw += bf[b, 1, w]
+                    gen[2 + b, w] = bt[b, w]
+                gen[0, w] = gu
+                gen[1, w] = gw
                 bu = 0.0
                 bw = 0.0
                 for b in range(nb - 1, 1, -1):
-                    bu += bf[b, 0]
-                    bw += bf[b, 1]
+                    bu += bf[b, 0, w]
+                    bw += bf[b, 1, w]
                     k = b - 1  # link k carries every body beyond it
-                    gen[2 + k] += links[k - 1, 0] * bw - links[k - 1, 1] * bu
-                for k in range(nj):
-                    phi[k] = q[3 + k] - q[2 + k]
-                    phid[k] = v[3 + k] - v[2 + k]
-                    el[k] = _pwl_odd(phi[k], rxs[i, k], rslopes[i, k], K)
-                    dm[k] = _damping_torque(phid[k], damping[i, k], rate_limits[i, k], rate_exp)
-                    gen[2 + k] += el[k] + dm[k]
-                    gen[3 + k] -= el[k] + dm[k]
-                out[OUT_RAM_FORCE] = ram_force
-                out[OUT_AXIAL_FORCE] = axial_force
-                out[OUT_SKIN_ENERGY] = skin_energy
-                out[OUT_SUPPORT_ENERGY] = support_energy
-                out[OUT_MAX_PEN] = max_pen
-                out[OUT_WEIGHT_W] = wsum
-                kin = _kinetic(v, mm, d) if record else 0.0
-                _solve(mm, gen, acc, d)
-                # ---------------------------------------------------------- measurements
-                if step == 0 and tare:
-                    tare0 = out[OUT_REACTION]
-                    tare1 = out[OUT_REACTION + 1]
-                r0 = out[OUT_REACTION] - tare0
-                r1 = out[OUT_REACTION + 1] - tare1
-                if support == 0:
-                    mom = r0 * out[OUT_ARM]
-                elif support == 1:
-                    mom = r1 * out[OUT_ARM + 1]
-                else:
-                    mom = 0.5 * (r0 * out[OUT_ARM] + r1 * out[OUT_ARM + 1])
-                restraint_e = 0.0
-                if record:
+                    gen[2 + k, w] += links[k - 1, 0, w] * bw - links[k - 1, 1, w] * bu
+            for k in range(nj):
+                for w in range(W):
+                    i = di[w]
+                    phi[k, w] = q[3 + k, w] - q[2 + k, w]
+                    phid[k, w] = v[3 + k, w] - v[2 + k, w]
+                    # forces.pwl_odd_with_slopes, read from the tables in place (no views)
+                    x = phi[k, w]
+                    ax = np.abs(x)
+                    total = 0.0 * ax
+                    x0 = 0.0 * rxs[i, k, 0]
+                    slope = 0.0 * ax
+                    for p in range(K):
+                        slope = rslopes[i, k, p]
+                        total = _segment(total, ax, x0, rxs[i, k, p], slope)
+                        x0 = rxs[i, k, p]
+                    el[k, w] = np.sign(x) * _extension(total, ax, x0, slope)
+                    if linear:  # (|rate| / inf) ** e is 1 ** e = 1 for every e: no power
+                        dm[k, w] = _damping_torque(
+                            phid[k, w], damping[i, k], rate_limits[i, k], 0.0
+                        )
+                    else:
+                        dm[k, w] = _damping_torque(
+                            phid[k, w], damping[i, k], rate_limits[i, k], rate_exp
+                        )
+                    gen[2 + k, w] += el[k, w] + dm[k, w]
+                    gen[3 + k, w] -= el[k, w] + dm[k, w]
+            if record:
+                for w in range(W):
+                    e = 0.0
+                    for r in range(d):
+                        row = 0.0
+                        for c in range(d):
+                            row += mm[r, c, w] * v[c, w]
+                        e += v[r, w] * row
+                    kin[w] = 0.5 * e
+                for w in range(W):
+                    i = di[w]
+                    e = 0.0
                     for k in range(nj):
-                        restraint_e += _pwl_odd_energy(phi[k], rxs[i, k], rys[i, k], K)
+                        # forces.pwl_odd_energy, read from the tables in place
+                        ax = np.abs(phi[k, w])
+                        total = 0.0 * ax
+                        x0 = 0.0
+                        y0 = 0.0
+                        slope = 0.0 * ax
+                        for p in range(K):
+                            slope = (rys[i, k, p] - y0) / (rxs[i, k, p] - x0)
+                            total = _energy_segment(total, ax, x0, rxs[i, k, p], slope)
+                            x0 = rxs[i, k, p]
+                            y0 = rys[i, k, p]
+                        e += _energy_extension(total, ax, x0, slope)
+                    restraint_e[w] = e
+            # ---------------------------------------------------------- solve
+            # Cholesky, mm overwritten; the factor's diagonal is kept inverted so the
+            # solve multiplies; a non-positive pivot (only from a corrupted state) gives
+            # NaN, which the divergence check catches
+            for j in range(d):
+                for w in range(W):
+                    piv = mm[j, j, w]
+                    for k in range(j):
+                        piv -= mm[j, k, w] * mm[j, k, w]
+                    mm[j, j, w] = 1.0 / math.sqrt(piv) if piv > 0.0 else math.nan
+                for r in range(j + 1, d):
+                    for w in range(W):
+                        piv = mm[r, j, w]
+                        for k in range(j):
+                            piv -= mm[r, k, w] * mm[j, k, w]
+                        mm[r, j, w] = piv * mm[j, j, w]
+            for r in range(d):
+                for w in range(W):
+                    piv = gen[r, w]
+                    for k in range(r):
+                        piv -= mm[r, k, w] * acc[k, w]
+                    acc[r, w] = piv * mm[r, r, w]
+            for r in range(d - 1, -1, -1):
+                for w in range(W):
+                    piv = acc[r, w]
+                    for k in range(r + 1, d):
+                        piv -= mm[k, r, w] * acc[k, w]
+                    acc[r, w] = piv * mm[r, r, w]
+            # ---------------------------------------------------------- measurements
+            alive = False
+            for w in range(W):
+                i = di[w]
+                if step == 0 and tare:
+                    tare0[w] = reac[0, w]
+                    tare1[w] = reac[1, w]
+                r0 = reac[0, w] - tare0[w]
+                r1 = reac[1, w] - tare1[w]
+                if support == 0:
+                    mom = r0 * arm[0, w]
+                elif support == 1:
+                    mom = r1 * arm[1, w]
+                else:
+                    mom = 0.5 * (r0 * arm[0, w] + r1 * arm[1, w])
                 if step == 0:
-                    e0[0] = restraint_e
-                    e0[1] = skin_energy
-                    e0[2] = support_energy
-                    e0[3] = kin
-                    wsum0 = wsum
-                crossing = active and mom >= stops[i] and step > 0
+                    e0[0, w] = restraint_e[w]
+                    e0[1, w] = skin_energy[w]
+                    e0[2, w] = support_energy[w]
+                    e0[3, w] = kin[w]
+                    wsum0[w] = wsum[w]
+                crossing = active[w] and mom >= stops[i] and step > 0
                 if crossing:
-                    frac = (stops[i] - prev_m) / (mom - prev_m)
+                    frac = (stops[i] - prev_m[w]) / (mom - prev_m[w])
                     if not math.isfinite(frac):
                         frac = 1.0
                     frac = min(max(frac, 0.0), 1.0)
@@ -506,101 +723,153 @@ if numba is not None:
                     )
                     stop_out[i, STOP_MOMENT] = stops[i]
                     for k in range(nj):
-                        tot = el[k] + dm[k]
-                        stop_out[i, 3 + k] = prev_tot[k] + frac * (tot - prev_tot[k])
-                        stop_out[i, 3 + nj + k] = prev_el[k] + frac * (el[k] - prev_el[k])
+                        tot = el[k, w] + dm[k, w]
+                        stop_out[i, 3 + k] = prev_tot[k, w] + frac * (tot - prev_tot[k, w])
+                        stop_out[i, 3 + nj + k] = prev_el[k, w] + frac * (el[k, w] - prev_el[k, w])
                     status[i] = STOPPED
-                prev_m = mom
+                prev_m[w] = mom
                 for k in range(nj):
-                    prev_tot[k] = el[k] + dm[k]
-                    prev_el[k] = el[k]
-                if record and (active or crossing):
-                    s = step // every
-                    r_defl[i, s] = travel[step]
-                    r_force[i, s] = ram_force
-                    r_support[i, s] = r0 + r1
-                    r_axial[i, s] = axial_force
-                    r_reac[i, s, 0] = r0
-                    r_reac[i, s, 1] = r1
-                    r_arm[i, s, 0] = out[OUT_ARM]
-                    r_arm[i, s, 1] = out[OUT_ARM + 1]
-                    r_mom[i, s] = mom
+                    prev_tot[k, w] = el[k, w] + dm[k, w]
+                    prev_el[k, w] = el[k, w]
+                if record and (active[w] or crossing):
+                    sample = step // every
+                    r_defl[i, sample] = travel[step]
+                    r_force[i, sample] = ram_force[w]
+                    r_support[i, sample] = r0 + r1
+                    r_axial[i, sample] = axial_force[w]
+                    r_reac[i, sample, 0] = r0
+                    r_reac[i, sample, 1] = r1
+                    r_arm[i, sample, 0] = arm[0, w]
+                    r_arm[i, sample, 1] = arm[1, w]
+                    r_mom[i, sample] = mom
                     for k in range(nj):
-                        r_ang[i, s, k] = phi[k]
-                        r_el[i, s, k] = el[k]
-                        r_dmp[i, s, k] = dm[k]
-                    r_en[i, s, 0] = work[WORK_RAM]
-                    r_en[i, s, 1] = gravity * (wsum - wsum0)
-                    r_en[i, s, 2] = restraint_e - e0[0]
-                    r_en[i, s, 3] = skin_energy - e0[1]
-                    r_en[i, s, 4] = support_energy - e0[2]
-                    r_en[i, s, 5] = kin - e0[3]
-                    r_en[i, s, 6] = work[WORK_DAMPING]
-                    r_en[i, s, 7] = work[WORK_FRICTION]
-                    r_en[i, s, 8] = work[WORK_SUPPORT]
-                    r_en[i, s, 9] = work[WORK_SKIN]
+                        r_ang[i, sample, k] = phi[k, w]
+                        r_el[i, sample, k] = el[k, w]
+                        r_dmp[i, sample, k] = dm[k, w]
+                    r_en[i, sample, 0] = work[WORK_RAM, w]
+                    r_en[i, sample, 1] = gravity * (wsum[w] - wsum0[w])
+                    r_en[i, sample, 2] = restraint_e[w] - e0[0, w]
+                    r_en[i, sample, 3] = skin_energy[w] - e0[1, w]
+                    r_en[i, sample, 4] = support_energy[w] - e0[2, w]
+                    r_en[i, sample, 5] = kin[w] - e0[3, w]
+                    r_en[i, sample, 6] = work[WORK_DAMPING, w]
+                    r_en[i, sample, 7] = work[WORK_FRICTION, w]
+                    r_en[i, sample, 8] = work[WORK_SUPPORT, w]
+                    r_en[i, sample, 9] = work[WORK_SKIN, w]
                 if crossing:
-                    active = False
-                if step == n_steps or not active:
-                    break
-                # ---------------------------------------------------------- integrate
-                for j in range(d):
-                    vn[j] = v[j] + dt * acc[j]
-                    qn[j] = q[j] + dt * vn[j]
-                # work over the step: its forces times the velocities it produced
-                _parent_velocity(vn, links, pvn, nb)
-                work[WORK_RAM] += dt * ram_force * ram_v
+                    active[w] = False
+                alive = alive or active[w]
+            if step == n_steps or not alive:
+                break
+            # ---------------------------------------------------------- integrate
+            # semi-implicit Euler; work over the step is each force at its start times
+            # the velocity the step produced (the contact's dissipative excess through
+            # its per-body sums)
+            for j in range(d):
+                for w in range(W):
+                    vn[j, w] = v[j, w] + dt * acc[j, w]
+                    qn[j, w] = q[j, w] + dt * vn[j, w]
+            for w in range(W):
+                pvn[0, 0, w] = pvn[1, 0, w] = vn[0, w]
+                pvn[0, 1, w] = pvn[1, 1, w] = vn[1, w]
+            for k in range(1, nb - 1):
+                for w in range(W):
+                    pvn[k + 1, 0, w] = pvn[k, 0, w] - vn[2 + k, w] * links[k - 1, 1, w]
+                    pvn[k + 1, 1, w] = pvn[k, 1, w] + vn[2 + k, w] * links[k - 1, 0, w]
+            for w in range(W):
+                work[WORK_RAM, w] += dt * ram_force[w] * ram_v
                 for k in range(nj):
-                    work[WORK_DAMPING] += dt * dm[k] * (vn[3 + k] - vn[2 + k])
+                    work[WORK_DAMPING, w] += dt * dm[k, w] * (vn[3 + k, w] - vn[2 + k, w])
                 for j in range(2):
                     b = support_body[j]
-                    slide = pvn[b, 0] - vn[2 + b] * s_lever[j, 1]
-                    work[WORK_FRICTION] -= dt * s_fric[j] * slide
-                    vu = pvn[b, 0] - vn[2 + b] * s_r[j, 1]
-                    vw = pvn[b, 1] + vn[2 + b] * s_r[j, 0]
-                    work[WORK_SUPPORT] += dt * (s_nex[j] * vw - s_aex[j] * vu)
+                    slide = pvn[b, 0, w] - vn[2 + b, w] * s_lw[j, w]
+                    work[WORK_FRICTION, w] -= dt * s_fric[j, w] * slide
+                    vu = pvn[b, 0, w] - vn[2 + b, w] * s_r[j, 1, w]
+                    vw = pvn[b, 1, w] + vn[2 + b, w] * s_r[j, 0, w]
+                    work[WORK_SUPPORT, w] += dt * (s_nex[j, w] * vw - s_aex[j, w] * vu)
+                power = 0.0
                 for b in range(nb):
-                    for f in range(facet_range[b], facet_range[b + 1]):
-                        vu = pvn[b, 0] - vn[2 + b] * fr[f, 1]
-                        vw = pvn[b, 1] + vn[2 + b] * fr[f, 0] - ram_v
-                        for kn in range(nk):
-                            if excess[kn, f] == 0.0 and ftan[kn, f] == 0.0:
-                                continue
-                            nu = unit[kn, f, 0]
-                            nw = unit[kn, f, 1]
-                            rate = -(vu * nu + vw * nw)
-                            slip = -vu * nw + vw * nu
-                            work[WORK_SKIN] += dt * (excess[kn, f] * rate - ftan[kn, f] * slip)
+                    power += (
+                        pvn[b, 0, w] * excess[b, 0, w]
+                        + (pvn[b, 1, w] - ram_v) * excess[b, 1, w]
+                        + vn[2 + b, w] * excess[b, 2, w]
+                    )
+                work[WORK_SKIN, w] -= dt * power
                 for kn in range(nk):
                     b = grip_body[kn]
-                    vu = pvn[b, 0] - vn[2 + b] * g_r[kn, 1]
-                    work[WORK_SKIN] -= dt * g_ex[kn] * vu
-                bad = max_pen >= radius
+                    vu = pvn[b, 0, w] - vn[2 + b, w] * g_r[kn, 1, w]
+                    work[WORK_SKIN, w] -= dt * g_ex[kn, w] * vu
+            # take the step in each lane that stayed sane; flag and freeze the others
+            alive = False
+            for w in range(W):
+                if not active[w]:
+                    continue
+                bad = fw[F_MAX_PEN * W + w] >= radius
                 for j in range(d):
-                    if not (math.isfinite(qn[j]) and math.isfinite(vn[j])):
+                    if not (math.isfinite(qn[j, w]) and math.isfinite(vn[j, w])):
                         bad = True
                 for k in range(nj):
-                    if abs(qn[3 + k] - qn[2 + k]) >= max_angle:
+                    if abs(qn[3 + k, w] - qn[2 + k, w]) >= max_angle:
                         bad = True
                 for j in range(2, d):
-                    if abs(vn[j]) >= max_rate:
+                    if abs(vn[j, w]) >= max_rate:
                         bad = True
                 if bad:
-                    status[i] = DIVERGED
-                    break
+                    status[di[w]] = DIVERGED
+                    active[w] = False
+                    continue
+                alive = True
                 for j in range(d):
-                    q[j] = qn[j]
-                    v[j] = vn[j]
+                    q[j, w] = qn[j, w]
+                    v[j, w] = vn[j, w]
+            if not alive:
+                break
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _run_blocks(args, outs, diag, tail, lanes, tslots, start, stride):
+        """Blocks start, start + stride, ... of the batch (one thread's share)."""
+        n = args[0].shape[0]
+        W = len(lanes)
+        for blk in range(start, (n + W - 1) // W, stride):
+            i0 = blk * W
+            _block(i0, min(W, n - i0), W, lanes, tslots, *args, diag, tail, *outs)
+
+
+_POOL: tuple[int, object] | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(threads: int):
+    """A thread pool for the blocks, made again after a fork (threads do not survive one)."""
+    global _POOL
+    from concurrent.futures import ThreadPoolExecutor
+
+    with _POOL_LOCK:
+        if _POOL is None or _POOL[0] != os.getpid() or _POOL[1]._max_workers < threads:
+            _POOL = (os.getpid(), ThreadPoolExecutor(threads, thread_name_prefix="pedopt-sim"))
+        return _POOL[1]
+
+
+def _array(a, dtype=np.float64) -> np.ndarray:
+    # one compiled signature: C-ordered, writeable (a read-only view would be another type)
+    return np.require(a, dtype=dtype, requirements=["C", "W"])
 
 
 def run(p: Problem, res: SimulationResult) -> SimulationResult:
-    """Run the compiled engine on a prepared problem, filling ``res`` in place."""
+    """Run the compiled engine on a prepared problem, filling ``res`` in place.
+
+    Blocks of :data:`LANES` designs (one lane when simulating a single design) run on
+    ``numba.get_num_threads()`` threads.
+    """
     rig = p.rig
     o = p.options
     nj = p.n_bodies - 1
-    stop_out = np.full((p.n_designs, 3 + 2 * nj), np.nan)
+    n = p.n_designs
     if np.any(np.diff(rig.facet_body) < 0):
         raise ValueError("rig facets must be grouped by body (facet_body sorted) for the kernel")
+    if rig.nose_u.size not in (1, 2):
+        raise ValueError(f"the kernel handles 1 or 2 impactor noses, not {rig.nose_u.size}")
+    stop_out = np.full((n, 3 + 2 * nj), np.nan)
     scalars = (
         float(rig.nose_radius),
         float(rig.roller_radius),
@@ -613,51 +882,57 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
         float(p.gravity),
         float(o.dt),
     )
-    _run(
-        np.ascontiguousarray(p.q0),
-        np.ascontiguousarray(p.ram_w0),
-        p.support_u0,
-        p.r_xs,
-        p.r_ys,
-        p.r_slopes,
-        p.damping,
-        p.rate_limit,
-        p.c_xs,
-        p.c_ys,
-        p.c_slopes,
-        p.c_damping,
-        p.stop_moment,
-        rig.body_mass,
-        rig.body_inertia,
-        np.ascontiguousarray(p.cg_local),
-        np.ascontiguousarray(p.link_local.reshape(-1, 2)),
-        p.facet_local,
-        # facet_body sorted: hand the kernel each body's [start, end) facet range
-        np.searchsorted(rig.facet_body, np.arange(p.n_bodies + 1)).astype(np.int64),
-        np.ascontiguousarray(rig.facet_area),
-        p.support_local,
-        rig.support_body.astype(np.int64),
-        p.grip_local,
-        rig.grip_body.astype(np.int64),
-        p.grip_u0,
-        np.ascontiguousarray(rig.nose_u),
-        np.ascontiguousarray(rig.plate_w),
-        np.ascontiguousarray(rig.friction),
-        np.ascontiguousarray(rig.friction_at_contact),
-        np.ascontiguousarray(rig.axial_stiffness),
-        np.ascontiguousarray(rig.axial_damping),
-        np.ascontiguousarray(rig.axial_gap),
+    mass = _array(rig.body_mass)
+    inertia = _array(rig.body_inertia)
+    cg_local = _array(p.cg_local)
+    link_local = _array(p.link_local.reshape(-1, 2))
+    args = (
+        _array(p.q0),
+        _array(p.ram_w0),
+        _array(p.support_u0),
+        _array(p.r_xs),
+        _array(p.r_ys),
+        _array(p.r_slopes),
+        _array(p.damping),
+        _array(p.rate_limit),
+        _array(p.c_xs),
+        _array(p.c_ys),
+        _array(p.c_slopes),
+        _array(p.c_damping),
+        _array(p.stop_moment),
+        mass,
+        inertia,
+        cg_local,
+        link_local,
+        _array(p.facet_local),
+        # facet_body sorted: each body's [start, end) facet range
+        _array(np.searchsorted(rig.facet_body, np.arange(p.n_bodies + 1)), np.int64),
+        _array(rig.facet_area),
+        _array(p.support_local),
+        _array(rig.support_body, np.int64),
+        _array(p.grip_local),
+        _array(rig.grip_body, np.int64),
+        _array(p.grip_u0),
+        _array(rig.nose_u),
+        _array(rig.plate_w),
+        _array(rig.friction),
+        _array(rig.friction_at_contact, np.bool_),
+        _array(rig.axial_stiffness),
+        _array(rig.axial_damping),
+        _array(rig.axial_gap),
         scalars,
         bool(rig.bilateral),
-        p.ram_travel,
-        p.ram_velocity,
-        p.n_steps,
-        p.record_every,
-        p.moment_support,
+        _array(p.ram_travel),
+        _array(p.ram_velocity),
+        int(p.n_steps),
+        int(p.record_every),
+        int(p.moment_support),
         float(o.rate_exponent),
         float(o.max_angle),
         float(o.max_rate),
         bool(o.tare_load_cells),
+    )
+    outs = (
         res.deflection,
         res.ram_force,
         res.support_force,
@@ -672,6 +947,22 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
         res.status,
         stop_out,
     )
+    diag, tail = _chain_constants(mass, inertia, cg_local, link_local)
+    P = p.c_xs.shape[1]
+    tslots = (0,) * (TABLE_SLOTS * max(1, math.ceil(P / TABLE_SLOTS)))  # length: a constant
+    lanes = (0,) * (1 if n == 1 else LANES)
+    n_blocks = -(-n // len(lanes))
+    threads = max(1, min(numba.get_num_threads(), n_blocks))
+    if threads == 1:
+        _run_blocks(args, outs, diag, tail, lanes, tslots, 0, 1)
+    else:
+        pool = _pool(threads)
+        jobs = [
+            pool.submit(_run_blocks, args, outs, diag, tail, lanes, tslots, k, threads)
+            for k in range(threads)
+        ]
+        for job in jobs:
+            job.result()
     res.stop["time"] = stop_out[:, STOP_TIME]
     res.stop["deflection"] = stop_out[:, STOP_DEFLECTION]
     res.stop["moment"] = stop_out[:, STOP_MOMENT]
