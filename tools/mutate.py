@@ -103,8 +103,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "kernel_support_swapped",
         "pedopt/sim/kernel.py",
-        "mom = r0 * out[OUT_ARM]",
-        "mom = r1 * out[OUT_ARM + 1]",
+        "mo = r0 * arm[0, w]",
+        "mo = r1 * arm[1, w]",
         SUPPORT,
         "the kernel's proximal estimate uses the distal support",
     ),

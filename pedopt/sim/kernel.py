@@ -105,17 +105,31 @@ if numba is not None:
 
     @_jit
     def _facet_pass(
-        fw, lanes, tslots, facet_local, facet_area, lo, hi, nose, radius, ram_v, mu, v_reg
+        fw,
+        lanes,
+        tslots,
+        rates,
+        facet_local,
+        facet_area,
+        lo,
+        hi,
+        nose,
+        radius,
+        ram_v,
+        mu,
+        v_reg,
     ):
         """Facets lo..hi of the body in the workspace against one nose, in every lane.
 
         The loop over the lanes is branch-free with every workspace access at a fixed
         offset, so LLVM vectorises it. A facet beside the nose or clear of it (as the
-        reference skips it) and a facet out of contact add exactly nothing. Contact
-        damping and friction are evaluated as in the reference, also when they are 0.
+        reference skips it) and a facet out of contact add exactly nothing. ``rates``
+        is ``(0,)`` when some lane has contact damping or the rig contact friction: an
+        empty tuple compiles a pass without them (their terms are exactly 0 then).
         """
         W = len(lanes)
         PM = len(tslots)
+        with_rates = len(rates) > 0  # a compile-time constant
         r2 = radius * radius
         cx = F_TABLES * W
         cs = (F_TABLES + PM) * W
@@ -153,12 +167,16 @@ if numba is not None:
                     acc = _segment(acc, x, x0, x1, slope)
                     x0 = x1
                 f_el = _extension(acc, x, x0, slope) * area
-                vu = fw[F_VU * W + w] - fw[F_OMEGA * W + w] * rw
-                vw = fw[F_VW * W + w] + fw[F_OMEGA * W + w] * ru - ram_v
-                rate = -(vu * nu + vw * nw)
-                f_n = _contact_normal(f_el, pen, rate, fw[F_DAMPING * W + w], area)
-                slip = -vu * nw + vw * nu
-                f_t = _friction(slip, f_n, mu, v_reg)
+                if with_rates:
+                    vu = fw[F_VU * W + w] - fw[F_OMEGA * W + w] * rw
+                    vw = fw[F_VW * W + w] + fw[F_OMEGA * W + w] * ru - ram_v
+                    rate = -(vu * nu + vw * nw)
+                    f_n = _contact_normal(f_el, pen, rate, fw[F_DAMPING * W + w], area)
+                    slip = -vu * nw + vw * nu
+                    f_t = _friction(slip, f_n, mu, v_reg)
+                else:
+                    f_n = _contact_normal(f_el, pen, 0.0, 0.0, area)
+                    f_t = 0.0
                 excess = f_n - f_el  # the dissipative part of the normal force
                 fu = f_n * nu - f_t * nw
                 fv = f_n * nw + f_t * nu
@@ -235,15 +253,75 @@ if numba is not None:
 
     @_jit
     def _block(
-        i0, nl, W, lanes, tslots, q0, ram_w0, support_u0, rxs, rys, rslopes, damping,
-        rate_limits, cxs, cys, cslopes, c_damping, stops, m, inertia, cg_local, link_local,
-        facet_local, facet_range, facet_area, support_local, support_body, grip_local,
-        grip_body, grip_u0, nose_u, plate_w, friction, at_contact, k_axial, c_axial,
-        gap_axial, scalars, bilateral, travel, velocity, n_steps, every, support, rate_exp,
-        max_angle, max_rate, tare, diag, tail, r_defl, r_force, r_support, r_axial, r_reac,
-        r_arm, r_mom, r_ang, r_el, r_dmp, r_en, status, stop_out,
+        i0,
+        nl,
+        W,
+        lanes,
+        tslots,
+        q0,
+        ram_w0,
+        support_u0,
+        rxs,
+        rys,
+        rslopes,
+        damping,
+        rate_limits,
+        cxs,
+        cys,
+        cslopes,
+        c_damping,
+        stops,
+        m,
+        inertia,
+        cg_local,
+        link_local,
+        facet_local,
+        facet_range,
+        facet_area,
+        support_local,
+        support_body,
+        grip_local,
+        grip_body,
+        grip_u0,
+        nose_u,
+        plate_w,
+        friction,
+        at_contact,
+        k_axial,
+        c_axial,
+        gap_axial,
+        scalars,
+        bilateral,
+        travel,
+        velocity,
+        n_steps,
+        every,
+        support,
+        rate_exp,
+        max_angle,
+        max_rate,
+        tare,
+        diag,
+        tail,
+        r_defl,
+        r_force,
+        r_support,
+        r_axial,
+        r_reac,
+        r_arm,
+        r_mom,
+        r_ang,
+        r_el,
+        r_dmp,
+        r_en,
+        status,
+        stop_out,
     ):
-        """Designs i0 .. i0 + nl - 1 in the lanes of one block, to their ends."""
+        """Designs i0 .. i0 + nl - 1 in the W lanes of one block, to their ends.
+
+        Loops run over the lanes innermost, on arrays with the lane last, so LLVM
+        vectorises most of them; every lane's arithmetic is the reference's, in order.
+        """
         PM = len(tslots)
         nb = m.shape[0]
         nj = nb - 1
@@ -263,18 +341,45 @@ if numba is not None:
             gravity,
             dt,
         ) = scalars
+        # ------------------------------------------------------------------ the lanes
         # a spare lane repeats the block's first design; it never writes a result
         di = np.empty(W, dtype=np.int64)
         active = np.zeros(W, dtype=np.bool_)
         for w in range(W):
             di[w] = i0 + w if w < nl else i0
             active[w] = w < nl
-        # the contact tables, led by zero-width segments up to PM slots (they add 0)
+        # each lane's design data, lane last
+        lane_ram0 = np.empty(W)
+        lane_stop = np.empty(W)
+        lane_grip0 = np.empty((nk, W))
+        lane_axle0 = np.empty((2, W))
+        lane_damping = np.empty((nj, W))
+        lane_limit = np.empty((nj, W))
+        lane_rx = np.empty((nj, K, W))
+        lane_ry = np.empty((nj, K, W))
+        lane_rslope = np.empty((nj, K, W))
+        linear = True  # every lane's damping linear (rate limit inf)
+        for w in range(W):
+            i = di[w]
+            lane_ram0[w] = ram_w0[i]
+            lane_stop[w] = stops[i]
+            for kn in range(nk):
+                lane_grip0[kn, w] = grip_u0[i, kn]
+            for j in range(2):
+                lane_axle0[j, w] = support_u0[i, j]
+            for k in range(nj):
+                lane_damping[k, w] = damping[i, k]
+                lane_limit[k, w] = rate_limits[i, k]
+                linear = linear and rate_limits[i, k] == math.inf
+                for p in range(K):
+                    lane_rx[k, p, w] = rxs[i, k, p]
+                    lane_ry[k, p, w] = rys[i, k, p]
+                    lane_rslope[k, p, w] = rslopes[i, k, p]
+        # the facet workspace; contact tables led by zero-width segments (they add 0)
         fw = np.zeros((F_TABLES + 3 * PM) * W)
         cx = F_TABLES * W
         cf = (F_TABLES + PM) * W
         ce = (F_TABLES + 2 * PM) * W
-        linear = True
         for w in range(W):
             i = di[w]
             x0 = 0.0
@@ -288,8 +393,11 @@ if numba is not None:
                 x0 = cxs[i, k]
                 y0 = cys[i, k]
             fw[F_DAMPING * W + w] = c_damping[i]
-            for k in range(nj):
-                linear = linear and rate_limits[i, k] == math.inf
+        # contact damping or friction anywhere in the block (else their terms are 0)
+        with_rates = mu_contact != 0.0
+        for w in range(W):
+            with_rates = with_rates or c_damping[di[w]] != 0.0
+        # ------------------------------------------------------------------ state
         q = np.empty((d, W))
         v = np.zeros((d, W))
         for j in range(d):
@@ -311,7 +419,6 @@ if numba is not None:
         gen = np.empty((d, W))
         acc = np.empty((d, W))
         phi = np.empty((nj, W))
-        phid = np.empty((nj, W))
         el = np.empty((nj, W))
         dm = np.empty((nj, W))
         s_r = np.empty((2, 2, W))
@@ -319,10 +426,13 @@ if numba is not None:
         s_fric = np.empty((2, W))
         s_nex = np.empty((2, W))
         s_aex = np.empty((2, W))
+        s_depth = np.empty((2, W))
+        s_x = np.empty((2, W))
         reac = np.empty((2, W))
         arm = np.empty((2, W))
         g_r = np.empty((nk, 2, W))
         g_ex = np.zeros((nk, W))
+        g_x = np.zeros((nk, W))
         touched = np.zeros((nk, W), dtype=np.bool_)
         work = np.zeros((WORK_SIZE, W))
         e0 = np.zeros((4, W))
@@ -330,9 +440,12 @@ if numba is not None:
         wsum0 = np.zeros(W)
         tare0 = np.zeros(W)
         tare1 = np.zeros(W)
+        mom = np.empty(W)
         prev_m = np.full(W, -math.inf)
         prev_tot = np.zeros((nj, W))
         prev_el = np.zeros((nj, W))
+        crossing = np.zeros(W, dtype=np.bool_)
+        bad = np.zeros(W, dtype=np.bool_)
         ram_w = np.empty(W)
         ram_force = np.empty(W)
         axial_force = np.empty(W)
@@ -340,27 +453,31 @@ if numba is not None:
         support_energy = np.empty(W)
         restraint_e = np.zeros(W)
         kin = np.zeros(W)
-        # the facet window: each body's facets farthest from its parent point
+        # per-lane scratch: running sums and table state of the lane loops
+        sa = np.empty(W)
+        sb = np.empty(W)
+        sc = np.empty(W)
+        sx = np.empty(W)
+        sy = np.empty(W)
+        sz = np.empty(W)
+        # the facet window: each body's facet farthest from its parent point
         reach = np.zeros(nb)
         for b in range(nb):
             for f in range(facet_range[b], facet_range[b + 1]):
                 r = math.sqrt(facet_local[f, 0] ** 2 + facet_local[f, 1] ** 2)
                 reach[b] = max(reach[b], r)
         win = np.zeros((nb, 2), dtype=np.int64)
-        axial = np.zeros(2, dtype=np.bool_)
-        for j in range(2):
-            axial[j] = k_axial[j] != 0.0 or c_axial[j] != 0.0
         ref = np.zeros((nb, 3, W))
         ref_ram = np.zeros(W)
-        mtot = tail[0] + m[0]
         half_margin = 0.5 * WINDOW_MARGIN
         wide = radius + WINDOW_MARGIN
+        mtot = tail[0] + m[0]
         for step in range(n_steps + 1):
             t = step * dt
             ram_v = velocity[step]
             record = step % every == 0
             for w in range(W):
-                ram_w[w] = ram_w0[di[w]] + travel[step]
+                ram_w[w] = lane_ram0[w] + travel[step]
                 fw[F_RAM_W * W + w] = ram_w[w]
             # ---------------------------------------------------------- kinematics
             for b in range(nb):
@@ -396,65 +513,76 @@ if numba is not None:
                 mm[0, 0, w] = mtot
                 mm[1, 1, w] = mtot
             for j in range(nb):
-                inner = 1 <= j <= nb - 2
+                if 1 <= j <= nb - 2:
+                    for w in range(W):
+                        cu = -m[j] * rcg[j, 1, w] - tail[j] * links[j - 1, 1, w]
+                        cw = m[j] * rcg[j, 0, w] + tail[j] * links[j - 1, 0, w]
+                        mm[0, 2 + j, w] = mm[2 + j, 0, w] = cu
+                        mm[1, 2 + j, w] = mm[2 + j, 1, w] = cw
+                else:
+                    for w in range(W):
+                        cu = -m[j] * rcg[j, 1, w]
+                        cw = m[j] * rcg[j, 0, w]
+                        mm[0, 2 + j, w] = mm[2 + j, 0, w] = cu
+                        mm[1, 2 + j, w] = mm[2 + j, 1, w] = cw
                 for w in range(W):
-                    cu = -m[j] * rcg[j, 1, w]
-                    cw = m[j] * rcg[j, 0, w]
-                    if inner:
-                        cu -= tail[j] * links[j - 1, 1, w]
-                        cw += tail[j] * links[j - 1, 0, w]
-                    mm[0, 2 + j, w] = mm[2 + j, 0, w] = cu
-                    mm[1, 2 + j, w] = mm[2 + j, 1, w] = cw
                     mm[2 + j, 2 + j, w] = diag[j]
-                if not inner:
+                if j == 0 or j > nb - 2:
                     continue
                 for k in range(j + 1, nb):
-                    for w in range(W):
-                        au = links[j - 1, 0, w]
-                        aw = links[j - 1, 1, w]
-                        val = m[k] * (au * rcg[k, 0, w] + aw * rcg[k, 1, w])
-                        if k <= nb - 2:
-                            val += tail[k] * (au * links[k - 1, 0, w] + aw * links[k - 1, 1, w])
-                        mm[2 + j, 2 + k, w] = mm[2 + k, 2 + j, w] = val
+                    if k <= nb - 2:
+                        for w in range(W):
+                            au = links[j - 1, 0, w]
+                            aw = links[j - 1, 1, w]
+                            val = m[k] * (au * rcg[k, 0, w] + aw * rcg[k, 1, w]) + tail[k] * (
+                                au * links[k - 1, 0, w] + aw * links[k - 1, 1, w]
+                            )
+                            mm[2 + j, 2 + k, w] = mm[2 + k, 2 + j, w] = val
+                    else:
+                        for w in range(W):
+                            au = links[j - 1, 0, w]
+                            aw = links[j - 1, 1, w]
+                            val = m[k] * (au * rcg[k, 0, w] + aw * rcg[k, 1, w])
+                            mm[2 + j, 2 + k, w] = mm[2 + k, 2 + j, w] = val
             # ---------------------------------------------------------- inertia, gravity
             # velocity-product (centripetal) forces and the weights, at the CGs
             for w in range(W):
-                pu = 0.0
-                pw = 0.0
-                total = 0.0
-                for b in range(nb):
-                    if b >= 2:
+                sa[w] = 0.0
+                sb[w] = 0.0
+                sc[w] = 0.0
+            for b in range(nb):
+                if b >= 2:
+                    for w in range(W):
                         w2 = v[2 + b - 1, w] * v[2 + b - 1, w]
-                        pu += w2 * links[b - 2, 0, w]
-                        pw += w2 * links[b - 2, 1, w]
+                        sa[w] += w2 * links[b - 2, 0, w]
+                        sb[w] += w2 * links[b - 2, 1, w]
+                for w in range(W):
                     w2 = v[2 + b, w] * v[2 + b, w]
-                    fu = m[b] * (w2 * rcg[b, 0, w] + pu)
-                    fv = m[b] * (w2 * rcg[b, 1, w] + pw) + m[b] * gravity
+                    fu = m[b] * (w2 * rcg[b, 0, w] + sa[w])
+                    fv = m[b] * (w2 * rcg[b, 1, w] + sb[w]) + m[b] * gravity
                     bf[b, 0, w] = fu
                     bf[b, 1, w] = fv
                     bt[b, w] = rcg[b, 0, w] * fv - rcg[b, 1, w] * fu
-                    total += m[b] * (parent[b, 1, w] + rcg[b, 1, w])
-                wsum[w] = total
-            # ---------------------------------------------------------- the facet window
-            # a facet left out is, in every active lane and for every nose, at least
-            # radius + margin beside it, or more than margin above its axis and radius +
-            # margin from it: until a body point moves margin relative to the nose (bound
-            # below by parent-point travel plus rotation times reach), the reference
-            # skips it too. Rebuilt when some lane's bound reaches half the margin.
-            rebuild = step == 0
+                    sc[w] += m[b] * (parent[b, 1, w] + rcg[b, 1, w])
             for w in range(W):
-                if rebuild or not active[w]:
-                    continue
-                moved_ram = abs(ram_w[w] - ref_ram[w])
-                for b in range(nb):
+                wsum[w] = sc[w]
+            # ---------------------------------------------------------- the facet window
+            # A facet left out is, in every active lane and for every nose, at least
+            # radius + margin beside it, or more than margin above its axis and radius +
+            # margin from it: until a point of its body moves margin relative to the
+            # nose, the reference skips it too. A body point moved less than its parent
+            # point's travel plus the rotation times the reach; the window is rebuilt
+            # when that bound reaches half the margin in some active lane.
+            rebuild = step == 0
+            for b in range(nb):
+                for w in range(W):
                     moved = (
                         abs(parent[b, 0, w] - ref[b, 0, w])
                         + abs(parent[b, 1, w] - ref[b, 1, w])
                         + abs(q[2 + b, w] - ref[b, 2, w]) * reach[b]
-                        + moved_ram
+                        + abs(ram_w[w] - ref_ram[w])
                     )
-                    if not moved <= half_margin:
-                        rebuild = True
+                    rebuild = rebuild | (active[w] & (not moved <= half_margin))
             if rebuild:
                 for b in range(nb):
                     lo = facet_range[b + 1]
@@ -491,7 +619,8 @@ if numba is not None:
                 fw[F_ENERGY * W + w] = 0.0
                 ram_force[w] = 0.0
                 axial_force[w] = 0.0
-                for kn in range(nk):
+            for kn in range(nk):
+                for w in range(W):
                     touched[kn, w] = False
             for b in range(nb):
                 for w in range(W):
@@ -514,12 +643,40 @@ if numba is not None:
                     for kn in range(nk):
                         for w in range(W):
                             fw[F_TOUCH * W + w] = 0.0
-                        _facet_pass(
-                            fw, lanes, tslots, facet_local, facet_area, lo, hi, nose_u[kn],
-                            radius, ram_v, mu_contact, v_reg,
-                        )
+                        if with_rates:
+                            _facet_pass(
+                                fw,
+                                lanes,
+                                tslots,
+                                (0,),
+                                facet_local,
+                                facet_area,
+                                lo,
+                                hi,
+                                nose_u[kn],
+                                radius,
+                                ram_v,
+                                mu_contact,
+                                v_reg,
+                            )
+                        else:
+                            _facet_pass(
+                                fw,
+                                lanes,
+                                tslots,
+                                (),
+                                facet_local,
+                                facet_area,
+                                lo,
+                                hi,
+                                nose_u[kn],
+                                radius,
+                                ram_v,
+                                mu_contact,
+                                v_reg,
+                            )
                         for w in range(W):
-                            touched[kn, w] = touched[kn, w] or fw[F_TOUCH * W + w] != 0.0
+                            touched[kn, w] = touched[kn, w] | (fw[F_TOUCH * W + w] != 0.0)
                     if record:
                         _facet_energy(
                             fw, lanes, tslots, facet_local, facet_area, lo, hi, nose_u, radius
@@ -545,23 +702,24 @@ if numba is not None:
                     rw = sn[b, w] * grip_local[kn, 0] + cs[b, w] * grip_local[kn, 1]
                     g_r[kn, 0, w] = ru
                     g_r[kn, 1, w] = rw
-                    g_ex[kn, w] = 0.0
-                    if not touched[kn, w]:
-                        continue
-                    x = parent[b, 0, w] + ru - grip_u0[di[w], kn]
+                    x = parent[b, 0, w] + ru - lane_grip0[kn, w]
+                    g_x[kn, w] = x
                     vu = pv[b, 0, w] - v[2 + b, w] * rw
                     fg = _axial_force(x, vu, k_grip, c_grip, 0.0)
-                    g_ex[kn, w] = fg - _axial_force(x, 0.0, k_grip, 0.0, 0.0)
-                    bf[b, 0, w] += fg
-                    bt[b, w] -= rw * fg
-                    if record:
-                        skin_energy[w] += _axial_energy(x, k_grip, 0.0)
+                    ex = fg - _axial_force(x, 0.0, k_grip, 0.0, 0.0)
+                    on = touched[kn, w]
+                    g_ex[kn, w] = ex if on else 0.0
+                    bf[b, 0, w] += fg if on else 0.0
+                    bt[b, w] -= rw * fg if on else 0.0
+                if record:
+                    for w in range(W):
+                        e = _axial_energy(g_x[kn, w], k_grip, 0.0)
+                        skin_energy[w] += e if touched[kn, w] else 0.0
             # ---------------------------------------------------------- supports
-            for w in range(W):
-                support_energy[w] = 0.0
             for j in range(2):
                 b = support_body[j]
                 nose = nose_u[0] if j == 0 else nose_u[nk - 1]
+                axial = k_axial[j] != 0.0 or c_axial[j] != 0.0  # else its force is exactly 0
                 for w in range(W):
                     ru = cs[b, w] * support_local[j, 0] - sn[b, w] * support_local[j, 1]
                     rw = sn[b, w] * support_local[j, 0] + cs[b, w] * support_local[j, 1]
@@ -570,6 +728,7 @@ if numba is not None:
                     vu = pv[b, 0, w] - v[2 + b, w] * rw
                     vw = pv[b, 1, w] + v[2 + b, w] * ru
                     depth = parent[b, 1, w] + rw + roller_radius - plate_w[j]
+                    s_depth[j, w] = depth
                     fn = _support_normal(depth, vw, k_normal, c_normal, bilateral)
                     s_nex[j, w] = fn - _support_normal(depth, 0.0, k_normal, 0.0, bilateral)
                     # a sliding roller is loaded at its contact point, a rolling one at the axle
@@ -578,142 +737,175 @@ if numba is not None:
                     slide = pv[b, 0, w] - v[2 + b, w] * lw
                     ft = _friction(slide, abs(fn), friction[j], v_reg)
                     s_fric[j, w] = ft
-                    x = parent[b, 0, w] + ru - support_u0[di[w], j]
-                    fa = 0.0
-                    s_aex[j, w] = 0.0
-                    if axial[j]:  # else the axial spring's force is exactly 0
-                        fa = _axial_force(x, vu, k_axial[j], c_axial[j], gap_axial[j])
-                        s_aex[j, w] = fa - _axial_force(x, 0.0, k_axial[j], 0.0, gap_axial[j])
+                    x = parent[b, 0, w] + ru - lane_axle0[j, w]
+                    s_x[j, w] = x
+                    fa = _axial_force(x, vu, k_axial[j], c_axial[j], gap_axial[j])
+                    aex = fa - _axial_force(x, 0.0, k_axial[j], 0.0, gap_axial[j])
+                    fa = fa if axial else 0.0
+                    s_aex[j, w] = aex if axial else 0.0
                     bf[b, 0, w] += fa + ft
                     bf[b, 1, w] -= fn
                     bt[b, w] += ru * -fn - rw * fa + (-lw * ft)
                     reac[j, w] = fn
                     arm[j, w] = abs(nose - (parent[b, 0, w] + ru))
-                    if record:
-                        support_energy[w] += _support_energy(depth, k_normal, bilateral)
-                        if axial[j]:
-                            support_energy[w] += _axial_energy(x, k_axial[j], gap_axial[j])
+            if record:
+                for w in range(W):
+                    support_energy[w] = 0.0
+                for j in range(2):
+                    axial = k_axial[j] != 0.0 or c_axial[j] != 0.0
+                    for w in range(W):
+                        support_energy[w] += _support_energy(s_depth[j, w], k_normal, bilateral)
+                        if axial:
+                            support_energy[w] += _axial_energy(s_x[j, w], k_axial[j], gap_axial[j])
             # ---------------------------------------------------------- generalised forces
             for w in range(W):
-                gu = 0.0
-                gw = 0.0
-                for b in range(nb):
-                    gu += bf[b, 0, w]
-                    gw += bf[b, 1, w]
-                    gen[2 + b, w] = bt[b, w]
-                gen[0, w] = gu
-                gen[1, w] = gw
-                bu = 0.0
-                bw = 0.0
-                for b in range(nb - 1, 1, -1):
-                    bu += bf[b, 0, w]
-                    bw += bf[b, 1, w]
-                    k = b - 1  # link k carries every body beyond it
-                    gen[2 + k, w] += links[k - 1, 0, w] * bw - links[k - 1, 1, w] * bu
-            for k in range(nj):
+                sa[w] = 0.0
+                sb[w] = 0.0
+            for b in range(nb):
                 for w in range(W):
-                    i = di[w]
+                    sa[w] += bf[b, 0, w]
+                    sb[w] += bf[b, 1, w]
+                    gen[2 + b, w] = bt[b, w]
+            for w in range(W):
+                gen[0, w] = sa[w]
+                gen[1, w] = sb[w]
+                sa[w] = 0.0
+                sb[w] = 0.0
+            for b in range(nb - 1, 1, -1):
+                k = b - 1  # link k carries every body beyond it
+                for w in range(W):
+                    sa[w] += bf[b, 0, w]
+                    sb[w] += bf[b, 1, w]
+                    gen[2 + k, w] += links[k - 1, 0, w] * sb[w] - links[k - 1, 1, w] * sa[w]
+            for k in range(nj):
+                # forces.pwl_odd_with_slopes, through its segments, lane by lane
+                for w in range(W):
                     phi[k, w] = q[3 + k, w] - q[2 + k, w]
-                    phid[k, w] = v[3 + k, w] - v[2 + k, w]
-                    # forces.pwl_odd_with_slopes, read from the tables in place (no views)
-                    x = phi[k, w]
-                    ax = np.abs(x)
-                    total = 0.0 * ax
-                    x0 = 0.0 * rxs[i, k, 0]
-                    slope = 0.0 * ax
-                    for p in range(K):
-                        slope = rslopes[i, k, p]
-                        total = _segment(total, ax, x0, rxs[i, k, p], slope)
-                        x0 = rxs[i, k, p]
-                    el[k, w] = np.sign(x) * _extension(total, ax, x0, slope)
-                    if linear:  # (|rate| / inf) ** e is 1 ** e = 1 for every e: no power
+                    sx[w] = np.abs(phi[k, w])
+                    sa[w] = 0.0 * sx[w]
+                    sb[w] = 0.0 * lane_rx[k, 0, w]
+                    sc[w] = 0.0 * sx[w]
+                for p in range(K):
+                    for w in range(W):
+                        sc[w] = lane_rslope[k, p, w]
+                        sa[w] = _segment(sa[w], sx[w], sb[w], lane_rx[k, p, w], sc[w])
+                        sb[w] = lane_rx[k, p, w]
+                for w in range(W):
+                    el[k, w] = np.sign(phi[k, w]) * _extension(sa[w], sx[w], sb[w], sc[w])
+                if linear:  # (|rate| / inf) ** e = 1 ** e = 1 for every e: no power
+                    for w in range(W):
+                        rate = v[3 + k, w] - v[2 + k, w]
+                        dm[k, w] = _damping_torque(rate, lane_damping[k, w], lane_limit[k, w], 0.0)
+                else:
+                    for w in range(W):
+                        rate = v[3 + k, w] - v[2 + k, w]
                         dm[k, w] = _damping_torque(
-                            phid[k, w], damping[i, k], rate_limits[i, k], 0.0
+                            rate, lane_damping[k, w], lane_limit[k, w], rate_exp
                         )
-                    else:
-                        dm[k, w] = _damping_torque(
-                            phid[k, w], damping[i, k], rate_limits[i, k], rate_exp
-                        )
+                for w in range(W):
                     gen[2 + k, w] += el[k, w] + dm[k, w]
                     gen[3 + k, w] -= el[k, w] + dm[k, w]
             if record:
+                # kinetic energy v . M v / 2, and the restraints' elastic energy
                 for w in range(W):
-                    e = 0.0
-                    for r in range(d):
-                        row = 0.0
-                        for c in range(d):
-                            row += mm[r, c, w] * v[c, w]
-                        e += v[r, w] * row
-                    kin[w] = 0.5 * e
+                    sz[w] = 0.0
+                for r in range(d):
+                    for w in range(W):
+                        sy[w] = 0.0
+                    for c in range(d):
+                        for w in range(W):
+                            sy[w] += mm[r, c, w] * v[c, w]
+                    for w in range(W):
+                        sz[w] += v[r, w] * sy[w]
                 for w in range(W):
-                    i = di[w]
-                    e = 0.0
-                    for k in range(nj):
-                        # forces.pwl_odd_energy, read from the tables in place
-                        ax = np.abs(phi[k, w])
-                        total = 0.0 * ax
-                        x0 = 0.0
-                        y0 = 0.0
-                        slope = 0.0 * ax
-                        for p in range(K):
-                            slope = (rys[i, k, p] - y0) / (rxs[i, k, p] - x0)
-                            total = _energy_segment(total, ax, x0, rxs[i, k, p], slope)
-                            x0 = rxs[i, k, p]
-                            y0 = rys[i, k, p]
-                        e += _energy_extension(total, ax, x0, slope)
-                    restraint_e[w] = e
+                    kin[w] = 0.5 * sz[w]
+                    sz[w] = 0.0
+                for k in range(nj):
+                    # forces.pwl_odd_energy, through its segments
+                    for w in range(W):
+                        sx[w] = np.abs(phi[k, w])
+                        sa[w] = 0.0 * sx[w]
+                        sb[w] = 0.0
+                        sy[w] = 0.0
+                        sc[w] = 0.0 * sx[w]
+                    for p in range(K):
+                        for w in range(W):
+                            sc[w] = (lane_ry[k, p, w] - sy[w]) / (lane_rx[k, p, w] - sb[w])
+                            sa[w] = _energy_segment(sa[w], sx[w], sb[w], lane_rx[k, p, w], sc[w])
+                            sb[w] = lane_rx[k, p, w]
+                            sy[w] = lane_ry[k, p, w]
+                    for w in range(W):
+                        sz[w] += _energy_extension(sa[w], sx[w], sb[w], sc[w])
+                for w in range(W):
+                    restraint_e[w] = sz[w]
             # ---------------------------------------------------------- solve
-            # Cholesky, mm overwritten; the factor's diagonal is kept inverted so the
-            # solve multiplies; a non-positive pivot (only from a corrupted state) gives
-            # NaN, which the divergence check catches
+            # Cholesky of each lane's matrix, mm overwritten; the factor's diagonal is
+            # kept inverted so the solve multiplies; a non-positive pivot (only from a
+            # corrupted state) gives NaN, which the divergence check catches
             for j in range(d):
                 for w in range(W):
-                    piv = mm[j, j, w]
-                    for k in range(j):
-                        piv -= mm[j, k, w] * mm[j, k, w]
-                    mm[j, j, w] = 1.0 / math.sqrt(piv) if piv > 0.0 else math.nan
+                    sa[w] = mm[j, j, w]
+                for k in range(j):
+                    for w in range(W):
+                        sa[w] -= mm[j, k, w] * mm[j, k, w]
+                for w in range(W):
+                    mm[j, j, w] = 1.0 / math.sqrt(sa[w]) if sa[w] > 0.0 else math.nan
                 for r in range(j + 1, d):
                     for w in range(W):
-                        piv = mm[r, j, w]
-                        for k in range(j):
-                            piv -= mm[r, k, w] * mm[j, k, w]
-                        mm[r, j, w] = piv * mm[j, j, w]
+                        sa[w] = mm[r, j, w]
+                    for k in range(j):
+                        for w in range(W):
+                            sa[w] -= mm[r, k, w] * mm[j, k, w]
+                    for w in range(W):
+                        mm[r, j, w] = sa[w] * mm[j, j, w]
             for r in range(d):
                 for w in range(W):
-                    piv = gen[r, w]
-                    for k in range(r):
-                        piv -= mm[r, k, w] * acc[k, w]
-                    acc[r, w] = piv * mm[r, r, w]
+                    sa[w] = gen[r, w]
+                for k in range(r):
+                    for w in range(W):
+                        sa[w] -= mm[r, k, w] * acc[k, w]
+                for w in range(W):
+                    acc[r, w] = sa[w] * mm[r, r, w]
             for r in range(d - 1, -1, -1):
                 for w in range(W):
-                    piv = acc[r, w]
-                    for k in range(r + 1, d):
-                        piv -= mm[k, r, w] * acc[k, w]
-                    acc[r, w] = piv * mm[r, r, w]
+                    sa[w] = acc[r, w]
+                for k in range(r + 1, d):
+                    for w in range(W):
+                        sa[w] -= mm[k, r, w] * acc[k, w]
+                for w in range(W):
+                    acc[r, w] = sa[w] * mm[r, r, w]
             # ---------------------------------------------------------- measurements
-            alive = False
-            for w in range(W):
-                i = di[w]
-                if step == 0 and tare:
+            if step == 0 and tare:
+                for w in range(W):
                     tare0[w] = reac[0, w]
                     tare1[w] = reac[1, w]
+            crossed = False
+            for w in range(W):
                 r0 = reac[0, w] - tare0[w]
                 r1 = reac[1, w] - tare1[w]
                 if support == 0:
-                    mom = r0 * arm[0, w]
+                    mo = r0 * arm[0, w]
                 elif support == 1:
-                    mom = r1 * arm[1, w]
+                    mo = r1 * arm[1, w]
                 else:
-                    mom = 0.5 * (r0 * arm[0, w] + r1 * arm[1, w])
-                if step == 0:
+                    mo = 0.5 * (r0 * arm[0, w] + r1 * arm[1, w])
+                mom[w] = mo
+                cross = active[w] & (mo >= lane_stop[w]) & (step > 0)
+                crossing[w] = cross
+                crossed = crossed | cross
+            if step == 0:
+                for w in range(W):
                     e0[0, w] = restraint_e[w]
                     e0[1, w] = skin_energy[w]
                     e0[2, w] = support_energy[w]
                     e0[3, w] = kin[w]
                     wsum0[w] = wsum[w]
-                crossing = active[w] and mom >= stops[i] and step > 0
-                if crossing:
-                    frac = (stops[i] - prev_m[w]) / (mom - prev_m[w])
+            if crossed:
+                for w in range(W):
+                    if not crossing[w]:
+                        continue
+                    i = di[w]
+                    frac = (stops[i] - prev_m[w]) / (mom[w] - prev_m[w])
                     if not math.isfinite(frac):
                         frac = 1.0
                     frac = min(max(frac, 0.0), 1.0)
@@ -727,12 +919,20 @@ if numba is not None:
                         stop_out[i, 3 + k] = prev_tot[k, w] + frac * (tot - prev_tot[k, w])
                         stop_out[i, 3 + nj + k] = prev_el[k, w] + frac * (el[k, w] - prev_el[k, w])
                     status[i] = STOPPED
-                prev_m[w] = mom
-                for k in range(nj):
+            for w in range(W):
+                prev_m[w] = mom[w]
+            for k in range(nj):
+                for w in range(W):
                     prev_tot[k, w] = el[k, w] + dm[k, w]
                     prev_el[k, w] = el[k, w]
-                if record and (active[w] or crossing):
-                    sample = step // every
+            if record:
+                sample = step // every
+                for w in range(W):
+                    if not (active[w] or crossing[w]):
+                        continue
+                    i = di[w]
+                    r0 = reac[0, w] - tare0[w]
+                    r1 = reac[1, w] - tare1[w]
                     r_defl[i, sample] = travel[step]
                     r_force[i, sample] = ram_force[w]
                     r_support[i, sample] = r0 + r1
@@ -741,7 +941,7 @@ if numba is not None:
                     r_reac[i, sample, 1] = r1
                     r_arm[i, sample, 0] = arm[0, w]
                     r_arm[i, sample, 1] = arm[1, w]
-                    r_mom[i, sample] = mom
+                    r_mom[i, sample] = mom[w]
                     for k in range(nj):
                         r_ang[i, sample, k] = phi[k, w]
                         r_el[i, sample, k] = el[k, w]
@@ -756,9 +956,10 @@ if numba is not None:
                     r_en[i, sample, 7] = work[WORK_FRICTION, w]
                     r_en[i, sample, 8] = work[WORK_SUPPORT, w]
                     r_en[i, sample, 9] = work[WORK_SKIN, w]
-                if crossing:
-                    active[w] = False
-                alive = alive or active[w]
+            alive = False
+            for w in range(W):
+                active[w] = active[w] & (not crossing[w])
+                alive = alive | active[w]
             if step == n_steps or not alive:
                 break
             # ---------------------------------------------------------- integrate
@@ -778,52 +979,57 @@ if numba is not None:
                     pvn[k + 1, 1, w] = pvn[k, 1, w] + vn[2 + k, w] * links[k - 1, 0, w]
             for w in range(W):
                 work[WORK_RAM, w] += dt * ram_force[w] * ram_v
-                for k in range(nj):
+            for k in range(nj):
+                for w in range(W):
                     work[WORK_DAMPING, w] += dt * dm[k, w] * (vn[3 + k, w] - vn[2 + k, w])
-                for j in range(2):
-                    b = support_body[j]
+            for j in range(2):
+                b = support_body[j]
+                for w in range(W):
                     slide = pvn[b, 0, w] - vn[2 + b, w] * s_lw[j, w]
                     work[WORK_FRICTION, w] -= dt * s_fric[j, w] * slide
                     vu = pvn[b, 0, w] - vn[2 + b, w] * s_r[j, 1, w]
                     vw = pvn[b, 1, w] + vn[2 + b, w] * s_r[j, 0, w]
                     work[WORK_SUPPORT, w] += dt * (s_nex[j, w] * vw - s_aex[j, w] * vu)
-                power = 0.0
-                for b in range(nb):
-                    power += (
+            for w in range(W):
+                sa[w] = 0.0
+            for b in range(nb):
+                for w in range(W):
+                    sa[w] += (
                         pvn[b, 0, w] * excess[b, 0, w]
                         + (pvn[b, 1, w] - ram_v) * excess[b, 1, w]
                         + vn[2 + b, w] * excess[b, 2, w]
                     )
-                work[WORK_SKIN, w] -= dt * power
-                for kn in range(nk):
-                    b = grip_body[kn]
+            for w in range(W):
+                work[WORK_SKIN, w] -= dt * sa[w]
+            for kn in range(nk):
+                b = grip_body[kn]
+                for w in range(W):
                     vu = pvn[b, 0, w] - vn[2 + b, w] * g_r[kn, 1, w]
                     work[WORK_SKIN, w] -= dt * g_ex[kn, w] * vu
             # take the step in each lane that stayed sane; flag and freeze the others
+            for w in range(W):
+                bad[w] = fw[F_MAX_PEN * W + w] >= radius
+            for j in range(d):
+                for w in range(W):
+                    bad[w] = bad[w] | (not (math.isfinite(qn[j, w]) and math.isfinite(vn[j, w])))
+            for k in range(nj):
+                for w in range(W):
+                    bad[w] = bad[w] | (abs(qn[3 + k, w] - qn[2 + k, w]) >= max_angle)
+            for j in range(2, d):
+                for w in range(W):
+                    bad[w] = bad[w] | (abs(vn[j, w]) >= max_rate)
             alive = False
             for w in range(W):
-                if not active[w]:
-                    continue
-                bad = fw[F_MAX_PEN * W + w] >= radius
-                for j in range(d):
-                    if not (math.isfinite(qn[j, w]) and math.isfinite(vn[j, w])):
-                        bad = True
-                for k in range(nj):
-                    if abs(qn[3 + k, w] - qn[2 + k, w]) >= max_angle:
-                        bad = True
-                for j in range(2, d):
-                    if abs(vn[j, w]) >= max_rate:
-                        bad = True
-                if bad:
+                if active[w] and bad[w]:
                     status[di[w]] = DIVERGED
                     active[w] = False
-                    continue
-                alive = True
-                for j in range(d):
-                    q[j, w] = qn[j, w]
-                    v[j, w] = vn[j, w]
+                alive = alive | active[w]
             if not alive:
                 break
+            for j in range(d):
+                for w in range(W):
+                    q[j, w] = qn[j, w] if active[w] else q[j, w]
+                    v[j, w] = vn[j, w] if active[w] else v[j, w]
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")
     def _run_blocks(args, outs, diag, tail, lanes, tslots, start, stride):
