@@ -249,9 +249,214 @@ if numba is not None:
             acc += m[j]
         return diag, tail
 
-    # ------------------------------------------------------------------ one block
+    @_jit
+    def _window(
+        q,
+        cs,
+        sn,
+        parent,
+        ram_w,
+        facet_local,
+        facet_range,
+        nose_u,
+        radius,
+        active,
+        win,
+        ref,
+        ref_ram,
+        W,
+    ):
+        """Each body's range of facets that may touch or pass a nose in some active lane."""
+        nb = cs.shape[0]
+        nk = nose_u.shape[0]
+        wide = radius + WINDOW_MARGIN
+        for b in range(nb):
+            lo = facet_range[b + 1]
+            hi = facet_range[b]
+            for f in range(facet_range[b], facet_range[b + 1]):
+                keep = False
+                for w in range(W):
+                    if not active[w]:
+                        continue
+                    ru = cs[b, w] * facet_local[f, 0] - sn[b, w] * facet_local[f, 1]
+                    rw = sn[b, w] * facet_local[f, 0] + cs[b, w] * facet_local[f, 1]
+                    dw = parent[b, 1, w] + rw - ram_w[w]
+                    for kn in range(nk):
+                        du = parent[b, 0, w] + ru - nose_u[kn]
+                        far = abs(du) >= wide or (
+                            dw > WINDOW_MARGIN and du * du + dw * dw >= wide * wide
+                        )
+                        keep = keep or not far
+                if keep:
+                    lo = min(lo, f)
+                    hi = max(hi, f + 1)
+            win[b, 0] = lo
+            win[b, 1] = max(hi, lo)
+            for w in range(W):
+                ref[b, 0, w] = parent[b, 0, w]
+                ref[b, 1, w] = parent[b, 1, w]
+                ref[b, 2, w] = q[2 + b, w]
+        for w in range(W):
+            ref_ram[w] = ram_w[w]
 
     @_jit
+    def _stored_energy(mm, v, phi, lane_rx, lane_ry, kin, restraint_e, W):
+        """Kinetic energy v . M v / 2 and the restraints' elastic energy, per lane."""
+        d = v.shape[0]
+        nj = phi.shape[0]
+        K = lane_rx.shape[1]
+        sa = np.empty(W)
+        sb = np.empty(W)
+        sc = np.empty(W)
+        sx = np.empty(W)
+        sy = np.empty(W)
+        sz = np.empty(W)
+        for w in range(W):
+            sz[w] = 0.0
+        for r in range(d):
+            for w in range(W):
+                sy[w] = 0.0
+            for c in range(d):
+                for w in range(W):
+                    sy[w] += mm[r, c, w] * v[c, w]
+            for w in range(W):
+                sz[w] += v[r, w] * sy[w]
+        for w in range(W):
+            kin[w] = 0.5 * sz[w]
+            sz[w] = 0.0
+        for k in range(nj):
+            # forces.pwl_odd_energy, through its segments
+            for w in range(W):
+                sx[w] = np.abs(phi[k, w])
+                sa[w] = 0.0 * sx[w]
+                sb[w] = 0.0
+                sy[w] = 0.0
+                sc[w] = 0.0 * sx[w]
+            for p in range(K):
+                for w in range(W):
+                    sc[w] = (lane_ry[k, p, w] - sy[w]) / (lane_rx[k, p, w] - sb[w])
+                    sa[w] = _energy_segment(sa[w], sx[w], sb[w], lane_rx[k, p, w], sc[w])
+                    sb[w] = lane_rx[k, p, w]
+                    sy[w] = lane_ry[k, p, w]
+            for w in range(W):
+                sz[w] += _energy_extension(sa[w], sx[w], sb[w], sc[w])
+        for w in range(W):
+            restraint_e[w] = sz[w]
+
+    @_jit
+    def _stop(
+        di,
+        crossing,
+        mom,
+        prev_m,
+        el,
+        dm,
+        prev_tot,
+        prev_el,
+        stops,
+        travel,
+        step,
+        t,
+        dt,
+        status,
+        stop_out,
+        W,
+    ):
+        """The stop record of each lane whose segment moment reached its target this step."""
+        nj = el.shape[0]
+        for w in range(W):
+            if not crossing[w]:
+                continue
+            i = di[w]
+            frac = (stops[i] - prev_m[w]) / (mom[w] - prev_m[w])
+            if not math.isfinite(frac):
+                frac = 1.0
+            frac = min(max(frac, 0.0), 1.0)
+            stop_out[i, STOP_TIME] = t - (1.0 - frac) * dt
+            stop_out[i, STOP_DEFLECTION] = travel[step - 1] + frac * (
+                travel[step] - travel[step - 1]
+            )
+            stop_out[i, STOP_MOMENT] = stops[i]
+            for k in range(nj):
+                tot = el[k, w] + dm[k, w]
+                stop_out[i, 3 + k] = prev_tot[k, w] + frac * (tot - prev_tot[k, w])
+                stop_out[i, 3 + nj + k] = prev_el[k, w] + frac * (el[k, w] - prev_el[k, w])
+            status[i] = STOPPED
+
+    @_jit
+    def _record(
+        di,
+        active,
+        crossing,
+        sample,
+        deflection,
+        reac,
+        tare0,
+        tare1,
+        arm,
+        mom,
+        ram_force,
+        axial_force,
+        phi,
+        el,
+        dm,
+        work,
+        gravity,
+        wsum,
+        wsum0,
+        restraint_e,
+        skin_energy,
+        support_energy,
+        kin,
+        e0,
+        r_defl,
+        r_force,
+        r_support,
+        r_axial,
+        r_reac,
+        r_arm,
+        r_mom,
+        r_ang,
+        r_el,
+        r_dmp,
+        r_en,
+        W,
+    ):
+        """One output sample of every lane still running (or stopping this step)."""
+        nj = el.shape[0]
+        for w in range(W):
+            if not (active[w] or crossing[w]):
+                continue
+            i = di[w]
+            r0 = reac[0, w] - tare0[w]
+            r1 = reac[1, w] - tare1[w]
+            r_defl[i, sample] = deflection
+            r_force[i, sample] = ram_force[w]
+            r_support[i, sample] = r0 + r1
+            r_axial[i, sample] = axial_force[w]
+            r_reac[i, sample, 0] = r0
+            r_reac[i, sample, 1] = r1
+            r_arm[i, sample, 0] = arm[0, w]
+            r_arm[i, sample, 1] = arm[1, w]
+            r_mom[i, sample] = mom[w]
+            for k in range(nj):
+                r_ang[i, sample, k] = phi[k, w]
+                r_el[i, sample, k] = el[k, w]
+                r_dmp[i, sample, k] = dm[k, w]
+            r_en[i, sample, 0] = work[WORK_RAM, w]
+            r_en[i, sample, 1] = gravity * (wsum[w] - wsum0[w])
+            r_en[i, sample, 2] = restraint_e[w] - e0[0, w]
+            r_en[i, sample, 3] = skin_energy[w] - e0[1, w]
+            r_en[i, sample, 4] = support_energy[w] - e0[2, w]
+            r_en[i, sample, 5] = kin[w] - e0[3, w]
+            r_en[i, sample, 6] = work[WORK_DAMPING, w]
+            r_en[i, sample, 7] = work[WORK_FRICTION, w]
+            r_en[i, sample, 8] = work[WORK_SUPPORT, w]
+            r_en[i, sample, 9] = work[WORK_SKIN, w]
+
+    # ------------------------------------------------------------------ one block
+
+    @numba.njit(**_options, nogil=True)
     def _block(
         i0,
         nl,
@@ -458,8 +663,6 @@ if numba is not None:
         sb = np.empty(W)
         sc = np.empty(W)
         sx = np.empty(W)
-        sy = np.empty(W)
-        sz = np.empty(W)
         # the facet window: each body's facet farthest from its parent point
         reach = np.zeros(nb)
         for b in range(nb):
@@ -470,7 +673,6 @@ if numba is not None:
         ref = np.zeros((nb, 3, W))
         ref_ram = np.zeros(W)
         half_margin = 0.5 * WINDOW_MARGIN
-        wide = radius + WINDOW_MARGIN
         mtot = tail[0] + m[0]
         for step in range(n_steps + 1):
             t = step * dt
@@ -584,34 +786,22 @@ if numba is not None:
                     )
                     rebuild = rebuild | (active[w] & (not moved <= half_margin))
             if rebuild:
-                for b in range(nb):
-                    lo = facet_range[b + 1]
-                    hi = facet_range[b]
-                    for f in range(facet_range[b], facet_range[b + 1]):
-                        keep = False
-                        for w in range(W):
-                            if not active[w]:
-                                continue
-                            ru = cs[b, w] * facet_local[f, 0] - sn[b, w] * facet_local[f, 1]
-                            rw = sn[b, w] * facet_local[f, 0] + cs[b, w] * facet_local[f, 1]
-                            dw = parent[b, 1, w] + rw - ram_w[w]
-                            for kn in range(nk):
-                                du = parent[b, 0, w] + ru - nose_u[kn]
-                                far = abs(du) >= wide or (
-                                    dw > WINDOW_MARGIN and du * du + dw * dw >= wide * wide
-                                )
-                                keep = keep or not far
-                        if keep:
-                            lo = min(lo, f)
-                            hi = max(hi, f + 1)
-                    win[b, 0] = lo
-                    win[b, 1] = max(hi, lo)
-                    for w in range(W):
-                        ref[b, 0, w] = parent[b, 0, w]
-                        ref[b, 1, w] = parent[b, 1, w]
-                        ref[b, 2, w] = q[2 + b, w]
-                for w in range(W):
-                    ref_ram[w] = ram_w[w]
+                _window(
+                    q,
+                    cs,
+                    sn,
+                    parent,
+                    ram_w,
+                    facet_local,
+                    facet_range,
+                    nose_u,
+                    radius,
+                    active,
+                    win,
+                    ref,
+                    ref_ram,
+                    W,
+                )
             # ---------------------------------------------------------- facet contact
             # with two noses a body's facets meet the first nose, then the second
             for w in range(W):
@@ -806,38 +996,7 @@ if numba is not None:
                     gen[2 + k, w] += el[k, w] + dm[k, w]
                     gen[3 + k, w] -= el[k, w] + dm[k, w]
             if record:
-                # kinetic energy v . M v / 2, and the restraints' elastic energy
-                for w in range(W):
-                    sz[w] = 0.0
-                for r in range(d):
-                    for w in range(W):
-                        sy[w] = 0.0
-                    for c in range(d):
-                        for w in range(W):
-                            sy[w] += mm[r, c, w] * v[c, w]
-                    for w in range(W):
-                        sz[w] += v[r, w] * sy[w]
-                for w in range(W):
-                    kin[w] = 0.5 * sz[w]
-                    sz[w] = 0.0
-                for k in range(nj):
-                    # forces.pwl_odd_energy, through its segments
-                    for w in range(W):
-                        sx[w] = np.abs(phi[k, w])
-                        sa[w] = 0.0 * sx[w]
-                        sb[w] = 0.0
-                        sy[w] = 0.0
-                        sc[w] = 0.0 * sx[w]
-                    for p in range(K):
-                        for w in range(W):
-                            sc[w] = (lane_ry[k, p, w] - sy[w]) / (lane_rx[k, p, w] - sb[w])
-                            sa[w] = _energy_segment(sa[w], sx[w], sb[w], lane_rx[k, p, w], sc[w])
-                            sb[w] = lane_rx[k, p, w]
-                            sy[w] = lane_ry[k, p, w]
-                    for w in range(W):
-                        sz[w] += _energy_extension(sa[w], sx[w], sb[w], sc[w])
-                for w in range(W):
-                    restraint_e[w] = sz[w]
+                _stored_energy(mm, v, phi, lane_rx, lane_ry, kin, restraint_e, W)
             # ---------------------------------------------------------- solve
             # Cholesky of each lane's matrix, mm overwritten; the factor's diagonal is
             # kept inverted so the solve multiplies; a non-positive pivot (only from a
@@ -901,24 +1060,24 @@ if numba is not None:
                     e0[3, w] = kin[w]
                     wsum0[w] = wsum[w]
             if crossed:
-                for w in range(W):
-                    if not crossing[w]:
-                        continue
-                    i = di[w]
-                    frac = (stops[i] - prev_m[w]) / (mom[w] - prev_m[w])
-                    if not math.isfinite(frac):
-                        frac = 1.0
-                    frac = min(max(frac, 0.0), 1.0)
-                    stop_out[i, STOP_TIME] = t - (1.0 - frac) * dt
-                    stop_out[i, STOP_DEFLECTION] = travel[step - 1] + frac * (
-                        travel[step] - travel[step - 1]
-                    )
-                    stop_out[i, STOP_MOMENT] = stops[i]
-                    for k in range(nj):
-                        tot = el[k, w] + dm[k, w]
-                        stop_out[i, 3 + k] = prev_tot[k, w] + frac * (tot - prev_tot[k, w])
-                        stop_out[i, 3 + nj + k] = prev_el[k, w] + frac * (el[k, w] - prev_el[k, w])
-                    status[i] = STOPPED
+                _stop(
+                    di,
+                    crossing,
+                    mom,
+                    prev_m,
+                    el,
+                    dm,
+                    prev_tot,
+                    prev_el,
+                    stops,
+                    travel,
+                    step,
+                    t,
+                    dt,
+                    status,
+                    stop_out,
+                    W,
+                )
             for w in range(W):
                 prev_m[w] = mom[w]
             for k in range(nj):
@@ -926,36 +1085,44 @@ if numba is not None:
                     prev_tot[k, w] = el[k, w] + dm[k, w]
                     prev_el[k, w] = el[k, w]
             if record:
-                sample = step // every
-                for w in range(W):
-                    if not (active[w] or crossing[w]):
-                        continue
-                    i = di[w]
-                    r0 = reac[0, w] - tare0[w]
-                    r1 = reac[1, w] - tare1[w]
-                    r_defl[i, sample] = travel[step]
-                    r_force[i, sample] = ram_force[w]
-                    r_support[i, sample] = r0 + r1
-                    r_axial[i, sample] = axial_force[w]
-                    r_reac[i, sample, 0] = r0
-                    r_reac[i, sample, 1] = r1
-                    r_arm[i, sample, 0] = arm[0, w]
-                    r_arm[i, sample, 1] = arm[1, w]
-                    r_mom[i, sample] = mom[w]
-                    for k in range(nj):
-                        r_ang[i, sample, k] = phi[k, w]
-                        r_el[i, sample, k] = el[k, w]
-                        r_dmp[i, sample, k] = dm[k, w]
-                    r_en[i, sample, 0] = work[WORK_RAM, w]
-                    r_en[i, sample, 1] = gravity * (wsum[w] - wsum0[w])
-                    r_en[i, sample, 2] = restraint_e[w] - e0[0, w]
-                    r_en[i, sample, 3] = skin_energy[w] - e0[1, w]
-                    r_en[i, sample, 4] = support_energy[w] - e0[2, w]
-                    r_en[i, sample, 5] = kin[w] - e0[3, w]
-                    r_en[i, sample, 6] = work[WORK_DAMPING, w]
-                    r_en[i, sample, 7] = work[WORK_FRICTION, w]
-                    r_en[i, sample, 8] = work[WORK_SUPPORT, w]
-                    r_en[i, sample, 9] = work[WORK_SKIN, w]
+                _record(
+                    di,
+                    active,
+                    crossing,
+                    step // every,
+                    travel[step],
+                    reac,
+                    tare0,
+                    tare1,
+                    arm,
+                    mom,
+                    ram_force,
+                    axial_force,
+                    phi,
+                    el,
+                    dm,
+                    work,
+                    gravity,
+                    wsum,
+                    wsum0,
+                    restraint_e,
+                    skin_energy,
+                    support_energy,
+                    kin,
+                    e0,
+                    r_defl,
+                    r_force,
+                    r_support,
+                    r_axial,
+                    r_reac,
+                    r_arm,
+                    r_mom,
+                    r_ang,
+                    r_el,
+                    r_dmp,
+                    r_en,
+                    W,
+                )
             alive = False
             for w in range(W):
                 active[w] = active[w] & (not crossing[w])
@@ -1030,15 +1197,6 @@ if numba is not None:
                 for w in range(W):
                     q[j, w] = qn[j, w] if active[w] else q[j, w]
                     v[j, w] = vn[j, w] if active[w] else v[j, w]
-
-    @numba.njit(cache=True, nogil=True, error_model="numpy")
-    def _run_blocks(args, outs, diag, tail, lanes, tslots, start, stride):
-        """Blocks start, start + stride, ... of the batch (one thread's share)."""
-        n = args[0].shape[0]
-        W = len(lanes)
-        for blk in range(start, (n + W - 1) // W, stride):
-            i0 = blk * W
-            _block(i0, min(W, n - i0), W, lanes, tslots, *args, diag, tail, *outs)
 
 
 _POOL: tuple[int, object] | None = None
@@ -1158,16 +1316,20 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
     tslots = (0,) * (TABLE_SLOTS * max(1, math.ceil(P / TABLE_SLOTS)))  # length: a constant
     lanes = (0,) * (1 if n == 1 else LANES)
     n_blocks = -(-n // len(lanes))
+    W = len(lanes)
+
+    def blocks(start: int, stride: int) -> None:
+        # the compiled block releases the GIL: threads run their blocks side by side
+        for blk in range(start, n_blocks, stride):
+            i0 = blk * W
+            _block(i0, min(W, n - i0), W, lanes, tslots, *args, diag, tail, *outs)
+
     threads = max(1, min(numba.get_num_threads(), n_blocks))
     if threads == 1:
-        _run_blocks(args, outs, diag, tail, lanes, tslots, 0, 1)
+        blocks(0, 1)
     else:
         pool = _pool(threads)
-        jobs = [
-            pool.submit(_run_blocks, args, outs, diag, tail, lanes, tslots, k, threads)
-            for k in range(threads)
-        ]
-        for job in jobs:
+        for job in [pool.submit(blocks, k, threads) for k in range(threads)]:
             job.result()
     res.stop["time"] = stop_out[:, STOP_TIME]
     res.stop["deflection"] = stop_out[:, STOP_DEFLECTION]
