@@ -42,7 +42,6 @@ from pedopt.io import atomic_write_json, atomic_write_text
 from pedopt.rundir import RunData, open_run, parse_design
 from pedopt.sim.forces import damping_torque
 from pedopt.sim.simulate import simulate
-from pedopt.vocab import RESTRAINT_AT_LOCATION
 
 FORMAT_NAME = "pedopt.characteristics"
 FORMAT_VERSION = 1
@@ -187,9 +186,9 @@ def injury_thresholds(run: RunData, eval_id: int) -> dict[str, Any]:
             "risk50_segment_moment_Nm": None,
             "paper_injury_moment_Nm": None,
         }
-    for name, corridor in run.study.corridors.items():
-        r = RESTRAINT_AT_LOCATION[corridor.location]
+    for name in run.study.corridors:
         entry = block["per_configuration"][name]
+        r = entry["restraint"]
         restraints[r] = {
             "configuration": name,
             "status": entry["status"],
@@ -403,6 +402,7 @@ def export_design(
     out: str | os.PathLike | None = None,
     segment: str | None = None,
     corridor_dir: str | os.PathLike | None = None,
+    study_file: str | os.PathLike | None = None,
     id_start: int = 1,
 ) -> Path:
     """Write the export of one design; return the file written.
@@ -411,7 +411,7 @@ def export_design(
     """
     if fmt not in FORMATS:
         raise ValueError(f"format = {fmt!r}; expected one of {', '.join(FORMATS)}")
-    run = open_run(run_dir, corridor_dir=corridor_dir, segment=segment)
+    run = open_run(run_dir, corridor_dir=corridor_dir, segment=segment, study_file=study_file)
     data = build_export(run, design)
     suffix = ".json" if fmt == "json" else ".xml"
     path = (

@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
+import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from pedopt import __version__
 from pedopt.errors import EXIT_INTERRUPTED, EXIT_USER_ERROR, RunInterrupted, UserError
@@ -23,6 +25,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("simulate", "simulate bending tests of one or more designs"),
     ("optimise", "calibrate a segment (Kriging DOE + NSGA-II)"),
     ("injury", "restraint moments at 50%% fracture risk of a run's design(s)"),
+    ("validate", "a run's design(s) at test speed and quasi-statically, against the 1.69 ratio"),
     ("export", "export a design's characteristics (JSON or MADYMO XML)"),
     ("report", "write a self-contained HTML report of a run"),
     ("bench", "measure simulator and calibration speed"),
@@ -30,9 +33,19 @@ COMMANDS: tuple[tuple[str, str], ...] = (
 """(command, one-line help); the module ``pedopt.cli.<command>`` implements it."""
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse, with a usage error as one line (and exit status 2) instead of the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(
+            EXIT_USER_ERROR,
+            f"{self.prog}: error: {message} (see {self.prog} --help)\n",
+        )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every command registered."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="pedopt",
         description="Calibrate multi-body pedestrian leg and thigh models against "
         "dynamic bending corridors (after Kerrigan et al.).",
@@ -62,6 +75,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pedopt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader went away (``pedopt ... | head``): stop quietly, as Unix tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (UserError, ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
         print(f"pedopt: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USER_ERROR
@@ -74,3 +91,27 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    """``SEGMENT`` (a shipped study: leg, thigh) or ``--study FILE``, exactly one."""
+    parser.add_argument(
+        "segment", nargs="?", metavar="SEGMENT", help="leg or thigh: the shipped study"
+    )
+    parser.add_argument("--study", metavar="FILE", help="a study file instead of SEGMENT")
+
+
+def study_target(args: argparse.Namespace) -> str:
+    """The study a command runs on: the shipped segment's, or the ``--study`` file."""
+    from pedopt.vocab import SEGMENTS
+
+    if (args.segment is None) == (args.study is None):
+        raise UserError("give a segment (leg or thigh) or --study FILE, not both or neither")
+    if args.study is not None:
+        return args.study
+    if args.segment not in SEGMENTS:
+        raise UserError(
+            f"unknown segment {args.segment!r}; expected one of {', '.join(SEGMENTS)} "
+            "(or --study FILE)"
+        )
+    return args.segment

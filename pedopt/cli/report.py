@@ -7,15 +7,15 @@ import os
 import sys
 from pathlib import Path
 
+from pedopt.cli.common import add_run_sources
+
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "run_dir", metavar="RUN_DIR", help="a finished `pedopt optimise` run folder"
     )
     parser.add_argument("--out", default=None, help="output file (default RUN_DIR/report.html)")
-    parser.add_argument(
-        "--corridors", default=None, help="corridor folder (default: the run's config.toml)"
-    )
+    add_run_sources(parser)
     parser.set_defaults(func=run)
 
 
@@ -24,13 +24,14 @@ def write_with_injury(
     out: str | os.PathLike | None = None,
     *,
     corridor_dir: str | os.PathLike | None = None,
+    study_file: str | os.PathLike | None = None,
 ) -> Path:
     """Compute the selected design's injury moments if the run lacks them, then render."""
     from pedopt.injury import compute_injury, read_injury, write_injury
     from pedopt.report import write_report
     from pedopt.rundir import open_run
 
-    run = open_run(run_dir, corridor_dir=corridor_dir)
+    run = open_run(run_dir, corridor_dir=corridor_dir, study_file=study_file)
     run.require_selected()
     if read_injury(run, run.selected_eval) is None:
         print(
@@ -39,9 +40,16 @@ def write_with_injury(
             file=sys.stderr,
         )
         write_injury(run, compute_injury(run, "selected"))
-    return write_report(run_dir, out, corridor_dir=corridor_dir)
+    return write_report(run, out)
 
 
 def run(args: argparse.Namespace) -> int:
-    print(f"wrote {write_with_injury(args.run_dir, args.out, corridor_dir=args.corridors)}")
+    from pedopt.io import check_writable
+
+    if args.out is not None:
+        check_writable(args.out, option="--out")
+    path = write_with_injury(
+        args.run_dir, args.out, corridor_dir=args.corridors, study_file=args.study
+    )
+    print(f"wrote {path}")
     return 0
