@@ -1,8 +1,10 @@
 """Benchmarks: simulator throughput, the paper's budget, a profile and calibration timings.
 
-Figures are medians of repeated runs, and ratios (batch speed-up, --jobs scaling)
-come from runs interleaved in the same session, because this machine is shared
-and noisy.
+Figures are medians of repeated runs, and ratios (batch speed-up, --jobs scaling,
+the speed-up over the previous kernel) come from runs interleaved in the same
+session, because this machine is shared and noisy. The previous kernel is
+:mod:`pedopt.sim.kernel_v1`, a frozen copy of the compiled engine as it was before
+issue 14, run on the same prepared problems the way :func:`simulate` ran it then.
 """
 
 from __future__ import annotations
@@ -16,16 +18,61 @@ from typing import Any
 
 import numpy as np
 
+from pedopt.config import repo_root
 from pedopt.io import atomic_write_json
-from pedopt.sim.simulate import prepare, simulate
+from pedopt.sim.simulate import allocate, prepare, simulate
 from pedopt.study import load_study
 
 BATCH_SIZES = (1, 64, 256, 1024)
+SHIPPED = (
+    "leg_proximal_third",
+    "leg_mid_span",
+    "leg_distal_third",
+    "thigh_distal_third",
+    "thigh_mid_span",
+)
+PREVIOUS_KERNEL = "pedopt.sim.kernel_v1 (the compiled engine before issue 14, frozen)"
+
+
+def bench_cases(configuration: str, every: bool) -> list[tuple[str, str]]:
+    """(study, configuration) pairs to bench: one shipped configuration, or all of them and
+    every configuration of the example studies (``examples/*/study.toml``)."""
+    if not every:
+        return [(configuration.split("_", 1)[0], configuration)]
+    cases = [(name.split("_", 1)[0], name) for name in SHIPPED]
+    for path in sorted((repo_root() / "examples").glob("*/study.toml")):
+        study = load_study(path)
+        cases += [(str(path), name) for name in study.configurations]
+    return cases
 
 
 def _designs(space: Any, n: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     return space.lower + rng.random((n, space.n_var)) * (space.upper - space.lower)
+
+
+def simulate_previous(rig: Any, chars: Any, options: Any) -> Any:
+    """The previous kernel on the problem ``simulate`` would solve, as simulate ran it."""
+    from pedopt.sim import kernel_v1
+
+    problem = prepare(rig, chars, options)
+    return kernel_v1.run(problem, allocate(problem))
+
+
+def max_relative_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest |a - b| over max |a| (NaN where both are NaN; inf if the NaNs differ)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if not np.array_equal(np.isnan(a), np.isnan(b)):
+        return float("inf")
+    ok = ~np.isnan(a)
+    scale = float(np.max(np.abs(a[ok]))) if ok.any() else 0.0
+    diff = float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else 0.0
+    return diff / scale if scale > 0 else diff
+
+
+def _check(res: Any) -> None:
+    if not np.all(res.status == 0):
+        raise RuntimeError(f"benchmark designs failed: status {np.bincount(res.status)}")
 
 
 def simulator_throughput(
@@ -34,26 +81,41 @@ def simulator_throughput(
     repeats: int = 3,
     engine: str = "auto",
     dt: float = 1e-5,
+    *,
+    study: str | None = None,
+    previous: bool = False,
 ) -> dict[str, Any]:
     """Median design-simulations per second for each batch size, to the corridor's end.
 
     All batch sizes are timed in interleaved rounds so machine noise hits them alike;
-    the speed-up is each batch's per-design throughput over batch 1's, same run.
+    the speed-up is each batch's per-design throughput over batch 1's, same run. With
+    ``previous`` the previous kernel runs each batch right after the current one, and
+    each row also holds its median and the ratio of the two; the outputs of both on the
+    largest batch are compared (the speed-up is for the same numbers). ``study`` is a
+    shipped segment or a study file (default: the configuration's segment).
     """
-    segment = configuration.split("_", 1)[0]
-    study = load_study(segment)
-    rig = study.rigs[configuration]
-    options = study.sim_options(configuration, dt=dt, engine=engine)
-    chars = {n: study.space.decode(_designs(study.space, n, seed=n)) for n in batch_sizes}
+    study_ref = study or configuration.split("_", 1)[0]
+    s = load_study(study_ref)
+    rig = s.rigs[configuration]
+    options = s.sim_options(configuration, dt=dt, engine=engine)
+    previous = previous and engine != "numpy"
+    chars = {n: s.space.decode(_designs(s.space, n, seed=n)) for n in batch_sizes}
     simulate(rig, chars[batch_sizes[0]], options)  # compile / warm caches
+    if previous:
+        simulate_previous(rig, chars[batch_sizes[0]], options)
     times: dict[int, list[float]] = {n: [] for n in batch_sizes}
+    before: dict[int, list[float]] = {n: [] for n in batch_sizes}
     for _ in range(repeats):
         for n in batch_sizes:
             t0 = time.perf_counter()
             res = simulate(rig, chars[n], options)
             times[n].append(time.perf_counter() - t0)
-            if not np.all(res.status == 0):
-                raise RuntimeError(f"benchmark designs failed: status {np.bincount(res.status)}")
+            _check(res)
+            if previous:
+                t0 = time.perf_counter()
+                old = simulate_previous(rig, chars[n], options)
+                before[n].append(time.perf_counter() - t0)
+                _check(old)
     steps = prepare(rig, chars[batch_sizes[0]], options).n_steps
     rows = []
     base = None
@@ -61,17 +123,27 @@ def simulator_throughput(
         med = statistics.median(times[n])
         rate = n / med
         base = rate if base is None else base
-        rows.append(
-            {
-                "batch": n,
-                "median_s": med,
-                "all_s": times[n],
-                "designs_per_s": rate,
-                "speedup_vs_batch1": rate / base,
+        row = {
+            "batch": n,
+            "median_s": med,
+            "all_s": times[n],
+            "designs_per_s": rate,
+            "speedup_vs_batch1": rate / base,
+        }
+        if previous:
+            old_med = statistics.median(before[n])
+            row |= {
+                "previous_median_s": old_med,
+                "previous_all_s": before[n],
+                "previous_designs_per_s": n / old_med,
+                "speedup_vs_previous": old_med / med,
             }
-        )
-    return {
+        rows.append(row)
+    out = {
+        "study": study_ref,
         "configuration": configuration,
+        "bodies": int(rig.body_mass.size),
+        "noses": int(rig.nose_u.size),
         "engine": engine,
         "dt_s": dt,
         "steps": steps,
@@ -79,6 +151,15 @@ def simulator_throughput(
         "repeats": repeats,
         "results": rows,
     }
+    if previous:
+        n = batch_sizes[-1]
+        new, old = simulate(rig, chars[n], options), simulate_previous(rig, chars[n], options)
+        out["previous_kernel"] = PREVIOUS_KERNEL
+        out["max_relative_difference_vs_previous"] = max(
+            max_relative_difference(getattr(old, f), getattr(new, f))
+            for f in ("moment", "ram_force", "elastic", "damping", "energy")
+        )
+    return out
 
 
 def paper_budget(n_designs: int = 6804, batch: int = 1024, engine: str = "auto") -> dict[str, Any]:
@@ -105,6 +186,9 @@ def paper_budget(n_designs: int = 6804, batch: int = 1024, engine: str = "auto")
 def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> dict[str, Any]:
     """Wall time of a leg calibration split into DOE, NSGA-II and I/O, per --jobs value.
 
+    The evaluator's own records split the work further: time in the simulator and in
+    the objectives (CFC filter, resampling, ratio), summed over its tasks.
+
     Runs are interleaved over ``jobs`` so load changes hit each alike; medians are
     reported. Also the evaluations and time needed to first reach f1 <= 5%.
     """
@@ -129,12 +213,17 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
                 hit = next((h for h in run.history if h["best_f1"] <= 0.05), None)
                 t = manifest["timings_s"]
                 doe_s = t["doe_s"]
+                calls = manifest["parallel"]["calls"]
                 runs[j].append(
                     {
                         "wall_s": wall,
                         "doe_s": doe_s,
                         "nsga2_s": t["nsga2_s"],
                         "io_s": t["io_s"],
+                        # worker time in the simulator and in the objectives (summed over
+                        # workers); the rest of DOE + NSGA-II is Kriging, pymoo, bookkeeping
+                        "simulator_s": sum(c.get("simulator_s", 0.0) for c in calls),
+                        "objectives_s": sum(c.get("objectives_s", 0.0) for c in calls),
                         "evaluations": manifest["evaluations"],
                         "best_f1": min(h["best_f1"] for h in run.history),
                         "f1_5pct_evaluations": hit["evaluations"] if hit else None,
@@ -154,7 +243,16 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
     for j, rows in runs.items():
         med = {
             k: statistics.median(r[k] for r in rows)
-            for k in ("wall_s", "doe_s", "nsga2_s", "io_s", "evaluations", "best_f1")
+            for k in (
+                "wall_s",
+                "doe_s",
+                "nsga2_s",
+                "io_s",
+                "simulator_s",
+                "objectives_s",
+                "evaluations",
+                "best_f1",
+            )
         }
         hits = [r["f1_5pct_evaluations"] for r in rows if r["f1_5pct_evaluations"] is not None]
         secs = [r["f1_5pct_s"] for r in rows if r["f1_5pct_s"] is not None]
@@ -201,33 +299,61 @@ def profile_generation(n_designs: int = 120) -> list[dict[str, Any]]:
     return out
 
 
+def _machine() -> dict[str, Any]:
+    return {
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "load_average_at_start": list(os.getloadavg()),
+    }
+
+
+def _print_throughput(r: dict[str, Any]) -> None:
+    print(
+        f"\n{r['configuration']} ({r['study']}, {r['bodies']} bodies): {r['steps']} steps of "
+        f"{r['dt_s']:g} s ({r['engine']} engine), median of {r['repeats']}"
+    )
+    old = "previous_designs_per_s" in r["results"][0]
+    print(
+        f"{'batch':>6} {'median s':>10} {'designs/s':>10} {'x batch-1':>10}"
+        + (f" {'previous/s':>11} {'x previous':>11}" if old else "")
+    )
+    for row in r["results"]:
+        line = (
+            f"{row['batch']:6d} {row['median_s']:10.4f} {row['designs_per_s']:10.1f} "
+            f"{row['speedup_vs_batch1']:10.1f}"
+        )
+        if old:
+            line += f" {row['previous_designs_per_s']:11.1f} {row['speedup_vs_previous']:11.2f}"
+        print(line)
+    if old:
+        print(
+            f"  largest difference from the previous kernel: "
+            f"{r['max_relative_difference_vs_previous']:.1e} (relative)"
+        )
+
+
 def run_bench(
-    out: Path, configurations: list[str], repeats: int, engine: str, optimisation: str | None = None
+    out: Path,
+    cases: list[tuple[str, str]],
+    repeats: int,
+    engine: str,
+    optimisation: str | None = None,
 ) -> dict[str, Any]:
-    """Run the benchmarks and write them to ``out`` (JSON)."""
+    """Run the benchmarks and write them to ``out`` (JSON).
+
+    ``cases`` are (study, configuration) pairs (see :func:`bench_cases`); each is timed
+    against the previous kernel in the same run.
+    """
     record: dict[str, Any] = {
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "load_average_at_start": list(os.getloadavg()),
-        },
+        "machine": _machine(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "simulator": [],
     }
-    for cfg in configurations:
-        r = simulator_throughput(cfg, repeats=repeats, engine=engine)
+    for study, cfg in cases:
+        r = simulator_throughput(cfg, repeats=repeats, engine=engine, study=study, previous=True)
         record["simulator"].append(r)
-        print(
-            f"\n{cfg}: {r['steps']} steps of {r['dt_s']:g} s ({r['engine']} engine), "
-            f"median of {repeats}"
-        )
-        print(f"{'batch':>6} {'median s':>10} {'designs/s':>10} {'x batch-1':>10}")
-        for row in r["results"]:
-            print(
-                f"{row['batch']:6d} {row['median_s']:10.4f} {row['designs_per_s']:10.1f} "
-                f"{row['speedup_vs_batch1']:10.1f}"
-            )
+        _print_throughput(r)
     ref = simulator_throughput("leg_mid_span", repeats=1, engine="numpy")
     record["numpy_reference"] = ref
     print("\nleg_mid_span, numpy reference engine (vectorised over the batch), one run:")
@@ -256,7 +382,8 @@ def run_bench(
         print(f"\nleg calibration, '{optimisation}' profile, median of {opt['repeats']}:")
         print(
             f"{'jobs':>5} {'wall s':>8} {'DOE s':>7} {'NSGA-II s':>10} {'I/O s':>6} "
-            f"{'evals':>7} {'evals@f1<=5%':>13} {'s@f1<=5%':>9} {'x jobs1':>8}"
+            f"{'sim s':>6} {'obj s':>6} {'evals':>7} {'evals@f1<=5%':>13} {'s@f1<=5%':>9} "
+            f"{'x jobs1':>8}"
         )
         for j, row in opt["jobs"].items():
             m = row["median"]
@@ -264,9 +391,148 @@ def run_bench(
             s5 = "-" if m["f1_5pct_s"] is None else f"{m['f1_5pct_s']:.1f}"
             print(
                 f"{j:>5} {m['wall_s']:8.1f} {m['doe_s']:7.1f} {m['nsga2_s']:10.1f} "
-                f"{m['io_s']:6.1f} {m['evaluations']:7.0f} {e5:>13} {s5:>9} "
-                f"{row['speedup_vs_jobs1']:8.2f}"
+                f"{m['io_s']:6.1f} {m['simulator_s']:6.1f} {m['objectives_s']:6.1f} "
+                f"{m['evaluations']:7.0f} {e5:>13} {s5:>9} {row['speedup_vs_jobs1']:8.2f}"
             )
+    record["machine"]["load_average_at_end"] = list(os.getloadavg())
     atomic_write_json(out, record)
     print(f"\nwritten: {out}")
     return record
+
+
+# ---------------------------------------------------------------------- the README table
+
+README_SECTION = "## Performance"
+
+
+def _load(rec: dict[str, Any]) -> str:
+    m = rec["machine"]
+    start = m["load_average_at_start"][0]
+    end = m.get("load_average_at_end", [float("nan")])[0]
+    return f"{start:.1f} at the start and {end:.1f} at the end"
+
+
+def _met(ok: bool) -> str:
+    return "yes" if ok else "**no**"
+
+
+def _row(r: dict[str, Any], batch: int) -> dict[str, Any]:
+    return next(row for row in r["results"] if row["batch"] == batch)
+
+
+def performance_section(rec: dict[str, Any]) -> str:
+    """The README's performance section, written from a bench record (results.json)."""
+    sims = rec["simulator"]
+    batches = [row["batch"] for row in sims[0]["results"]]
+    top = batches[-1]
+    lines = [
+        README_SECTION,
+        "",
+        "Written by `pedopt bench --readme` from `benchmarks/results.json`, which `make bench`",
+        f"wrote on {rec['started']} ({rec['machine']['cpus']} cores, shared; load average "
+        f"{_load(rec)}). Simulator figures are medians of {sims[0]['repeats']} interleaved",
+        "repeats, each simulation at the step shown to the corridor's end plus 2 mm. The",
+        f"previous kernel ({PREVIOUS_KERNEL}) ran each batch right after the current one,",
+        "so every ratio comes from the same run.",
+        "",
+        "**Simulator, design-simulations per second (numba engine, both cores):**",
+        "",
+        "| configuration | bodies | steps | "
+        + " | ".join(f"batch {b}" if b == batches[0] else str(b) for b in batches)
+        + f" | previous kernel at {top} | speed-up at {top} | speed-up at 1 | "
+        "largest difference |",
+        "|---|" + "---|" * (len(batches) + 7),
+    ]
+    for r in sims:
+        name = (
+            r["configuration"]
+            if r["study"] in ("leg", "thigh")
+            else (f"{r['configuration']} (example)")
+        )
+        row = _row(r, top)
+        cells = [name, str(r["bodies"]), str(r["steps"])]
+        cells += [f"{_row(r, b)['designs_per_s']:.0f}" for b in batches]
+        cells += [
+            f"{row['previous_designs_per_s']:.0f}",
+            f"{row['speedup_vs_previous']:.2f}x",
+            f"{_row(r, batches[0])['speedup_vs_previous']:.2f}x",
+            f"{r['max_relative_difference_vs_previous']:.0e}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    mid = next((r for r in sims if r["configuration"] == "leg_mid_span"), sims[0])
+    one = _row(mid, batches[0])
+    pb = rec["paper_budget"]
+    lines += [
+        "",
+        "The largest difference is the largest |current - previous| over the previous",
+        "kernel's largest value, over moment, ram force, restraint torques and energies of",
+        f"the batch of {top}: 0 means the same numbers to the last bit.",
+        "",
+        "**Against the targets of issue 14:**",
+        "",
+        "| figure | measured | target | met |",
+        "|---|---|---|---|",
+        f"| leg mid span, batch {top} | {_row(mid, top)['designs_per_s']:.0f} /s "
+        f"({_row(mid, top)['speedup_vs_previous']:.2f}x the previous kernel) | >= 3000 /s | "
+        f"{_met(_row(mid, top)['designs_per_s'] >= 3000)} |",
+        f"| one design alone (leg mid span, `simulate` of 1 design) | "
+        f"{one['median_s'] * 1e3:.2f} ms ({one['speedup_vs_previous']:.2f}x) | <= 1.5 ms | "
+        f"{_met(one['median_s'] <= 1.5e-3)} |",
+        f"| the paper's leg budget, {pb['designs']} designs x {pb['configurations']} "
+        f"configurations ({pb['simulations']} simulations, batches of {pb['batch']}) | "
+        f"{pb['wall_s']:.1f} s ({pb['simulations_per_s']:.0f} /s) | <= 10 s | "
+        f"{_met(pb['wall_s'] <= 10)} |",
+    ]
+    opt = rec.get("optimisation")
+    if opt:
+        m = opt["jobs"]["1"]["median"]
+        other = m["doe_s"] + m["nsga2_s"] - m["simulator_s"] - m["objectives_s"]
+        lines.append(
+            f"| default `make optimise-leg` ({m['evaluations']:.0f} evaluations, median of "
+            f"{opt['repeats']}, compile cached) | {m['wall_s']:.1f} s: DOE {m['doe_s']:.1f} s, "
+            f"NSGA-II {m['nsga2_s']:.1f} s, I/O {m['io_s']:.1f} s; of DOE + NSGA-II, simulator "
+            f"{m['simulator_s']:.1f} s, objectives {m['objectives_s']:.1f} s, Kriging, pymoo "
+            f"and bookkeeping {other:.1f} s | <= 40 s | {_met(m['wall_s'] <= 40)} |"
+        )
+        j2 = opt["jobs"].get("2")
+        if j2:
+            lines.append(
+                f"| `--jobs 2` against `--jobs 1` | {j2['speedup_vs_jobs1']:.2f}x "
+                f"({j2['median']['wall_s']:.1f} s) | - | - |"
+            )
+    ref = rec.get("numpy_reference")
+    if ref:
+        rates = ", ".join(f"{row['designs_per_s']:.1f}" for row in ref["results"])
+        lines += [
+            "",
+            f"The numpy reference engine (vectorised over the batch; one run, not a median) "
+            f"reaches {rates} designs/s at batches {', '.join(map(str, batches))} on leg mid "
+            "span.",
+        ]
+    prof = rec.get("profile_generation")
+    if prof:
+        lines += [
+            "",
+            "**Profile of one generation** (120 leg designs x 3 configurations, cProfile of "
+            "the evaluation, largest cumulative times):",
+            "",
+            "| function | calls | cumulative s | share |",
+            "|---|---|---|---|",
+        ]
+        for row in prof[:8]:
+            lines.append(
+                f"| `{row['function']}` | {row['calls']} | {row['cumulative_s']:.3f} | "
+                f"{row['cumulative_share'] * 100:.0f} % |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_readme_section(readme: Path, rec: dict[str, Any]) -> None:
+    """Replace the README's performance section (up to the next ``## `` heading)."""
+    from pedopt.io import atomic_write_text
+
+    text = readme.read_text(encoding="utf-8")
+    start = text.index(README_SECTION + "\n")
+    end = text.find("\n## ", start + len(README_SECTION))
+    end = len(text) if end < 0 else end + 1
+    atomic_write_text(readme, text[:start] + performance_section(rec) + "\n" + text[end:])

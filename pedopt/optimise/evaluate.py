@@ -39,6 +39,9 @@ from pedopt.sim.simulate import simulate
 from pedopt.sim.types import SimOptions
 from pedopt.study import Study
 
+SIMULATOR_S, OBJECTIVES_S = "simulator_s", "objectives_s"
+"""Keys of a task's seconds in the simulator and in the objectives, beside its metrics."""
+
 
 def simulate_chunk(
     rig: Rig,
@@ -48,8 +51,12 @@ def simulate_chunk(
     corridor: Corridor,
     settings: ObjectiveSettings,
     single_thread: bool,
-) -> dict[str, np.ndarray]:
-    """Simulate designs X on one rig and score them (runs inside a worker)."""
+) -> dict[str, Any]:
+    """Simulate designs X on one rig and score them (runs inside a worker).
+
+    Returns the metrics (arrays) and the seconds spent in the simulator and in the
+    objectives (:data:`SIMULATOR_S`, :data:`OBJECTIVES_S`).
+    """
     if single_thread:
         try:  # one numba thread per worker: the workers already fill the cores
             import numba
@@ -57,9 +64,15 @@ def simulate_chunk(
             numba.set_num_threads(1)
         except ImportError:  # pragma: no cover
             pass
+    t0 = time.perf_counter()
     result = simulate(rig, space.decode(X, check_bounds=False), options)
+    t1 = time.perf_counter()
     metrics = configuration_metrics(result, corridor, settings)
-    return {k: metrics[k] for k in metric_names(settings)}
+    out: dict[str, Any] = {k: metrics[k] for k in metric_names(settings)}
+    # where the task's time went: the evaluator sums these into its call records
+    out[SIMULATOR_S] = t1 - t0
+    out[OBJECTIVES_S] = time.perf_counter() - t1
+    return out
 
 
 def chunk_bounds(n: int, n_chunks: int) -> list[tuple[int, int]]:
@@ -198,13 +211,27 @@ class Evaluator:
         for (name, a, b), (out, _) in zip(tasks, outputs, strict=True):
             for k in metrics:
                 per_config[name][k][a:b] = out[k]
-        self._record(tasks, [s for _, s in outputs], wall, slots)
+        self._record(
+            tasks,
+            [s for _, s in outputs],
+            wall,
+            slots,
+            (
+                sum(out[SIMULATOR_S] for out, _ in outputs),
+                sum(out[OBJECTIVES_S] for out, _ in outputs),
+            ),
+        )
         F = combine(per_config, self.settings)
         columns = {f"{n}_{k}": per_config[n][k] for n in names for k in metrics}
         return F, pd.DataFrame(columns, columns=self.metric_columns)
 
     def _record(
-        self, tasks: list[tuple[str, int, int]], seconds: list[float], wall: float, slots: int
+        self,
+        tasks: list[tuple[str, int, int]],
+        seconds: list[float],
+        wall: float,
+        slots: int,
+        split: tuple[float, float],
     ) -> None:
         sizes = np.array([b - a for _, a, b in tasks])
         compute = float(sum(seconds))
@@ -219,6 +246,9 @@ class Evaluator:
                 "chunk_max": int(sizes.max()),
                 "wall_s": round(wall, 6),
                 "simulate_s": round(compute, 6),
+                # of it, in the simulator and in the objectives (the rest: task overhead)
+                SIMULATOR_S: round(split[0], 6),
+                OBJECTIVES_S: round(split[1], 6),
                 # worker-slot time not spent simulating: dispatch, transfer, idle tail
                 "overhead_fraction": round(max(0.0, 1.0 - compute / busy), 4) if busy else 0.0,
             }

@@ -33,7 +33,8 @@ from pedopt.sim import forces
 from pedopt.sim.jitcache import ensure_fresh_cache
 from pedopt.sim.types import DIVERGED, STOPPED, Problem, SimulationResult
 
-LANES = 8  # designs per block (two AVX2 registers of doubles per lane loop)
+LANES = 16  # designs per block (four AVX2 registers of doubles per lane loop)
+LANE_TOKEN = (0,) * LANES  # its length tells numba the lane count at compile time
 TABLE_SLOTS = 4  # contact-table segments in the vector loop; longer tables take 8, 12, ...
 WINDOW_MARGIN = 1.0e-3  # m: facets this far from touching a nose stay out of the loop
 
@@ -108,7 +109,7 @@ if numba is not None:
         fw,
         lanes,
         tslots,
-        rates,
+        mode,
         facet_local,
         facet_area,
         lo,
@@ -123,13 +124,16 @@ if numba is not None:
 
         The loop over the lanes is branch-free with every workspace access at a fixed
         offset, so LLVM vectorises it. A facet beside the nose or clear of it (as the
-        reference skips it) and a facet out of contact add exactly nothing. ``rates``
-        is ``(0,)`` when some lane has contact damping or the rig contact friction: an
-        empty tuple compiles a pass without them (their terms are exactly 0 then).
+        reference skips it) and a facet out of contact add exactly nothing. The length
+        of ``mode`` (a compile-time constant) leaves out what is exactly 0 in a block:
+        0, no contact damping or friction and no negative table slope (so the normal
+        force is the elastic one, and nothing dissipates); 1, no damping or friction;
+        2, everything.
         """
         W = len(lanes)
         PM = len(tslots)
-        with_rates = len(rates) > 0  # a compile-time constant
+        with_rates = len(mode) == 2  # compile-time constants
+        with_excess = len(mode) >= 1
         r2 = radius * radius
         cx = F_TABLES * W
         cs = (F_TABLES + PM) * W
@@ -191,9 +195,10 @@ if numba is not None:
                 fw[F_FORCE_U * W + w] += fu
                 fw[F_FORCE_W * W + w] += fv
                 fw[F_TORQUE * W + w] += ru * fv - rw * fu
-                fw[F_EXCESS_U * W + w] += xu
-                fw[F_EXCESS_W * W + w] += xv
-                fw[F_EXCESS_T * W + w] += ru * xv - rw * xu
+                if with_excess:
+                    fw[F_EXCESS_U * W + w] += xu
+                    fw[F_EXCESS_W * W + w] += xv
+                    fw[F_EXCESS_T * W + w] += ru * xv - rw * xu
 
     @_jit
     def _facet_energy(fw, lanes, tslots, facet_local, facet_area, lo, hi, noses, radius):
@@ -231,6 +236,118 @@ if numba is not None:
                         x0 = x1
                     e = area * _energy_extension(acc, pen, x0, slope)
                     fw[F_ENERGY * W + w] += e if on else 0.0
+
+    @_jit
+    def _facets(
+        fw, W, tslots, mode, facet_local, facet_area, lo, hi, nose, radius, ram_v, mu, v_reg
+    ):
+        """:func:`_facet_pass` compiled for the block's lane count and mode (0, 1 or 2)."""
+        if W == LANES:
+            lanes = LANE_TOKEN
+            if mode == 0:
+                _facet_pass(
+                    fw,
+                    lanes,
+                    tslots,
+                    (),
+                    facet_local,
+                    facet_area,
+                    lo,
+                    hi,
+                    nose,
+                    radius,
+                    ram_v,
+                    mu,
+                    v_reg,
+                )
+            elif mode == 1:
+                _facet_pass(
+                    fw,
+                    lanes,
+                    tslots,
+                    (0,),
+                    facet_local,
+                    facet_area,
+                    lo,
+                    hi,
+                    nose,
+                    radius,
+                    ram_v,
+                    mu,
+                    v_reg,
+                )
+            else:
+                _facet_pass(
+                    fw,
+                    lanes,
+                    tslots,
+                    (0, 0),
+                    facet_local,
+                    facet_area,
+                    lo,
+                    hi,
+                    nose,
+                    radius,
+                    ram_v,
+                    mu,
+                    v_reg,
+                )
+        elif mode == 0:
+            _facet_pass(
+                fw,
+                (0,),
+                tslots,
+                (),
+                facet_local,
+                facet_area,
+                lo,
+                hi,
+                nose,
+                radius,
+                ram_v,
+                mu,
+                v_reg,
+            )
+        elif mode == 1:
+            _facet_pass(
+                fw,
+                (0,),
+                tslots,
+                (0,),
+                facet_local,
+                facet_area,
+                lo,
+                hi,
+                nose,
+                radius,
+                ram_v,
+                mu,
+                v_reg,
+            )
+        else:
+            _facet_pass(
+                fw,
+                (0,),
+                tslots,
+                (0, 0),
+                facet_local,
+                facet_area,
+                lo,
+                hi,
+                nose,
+                radius,
+                ram_v,
+                mu,
+                v_reg,
+            )
+
+    @_jit
+    def _energies(fw, W, tslots, facet_local, facet_area, lo, hi, noses, radius):
+        """:func:`_facet_energy` compiled for the block's lane count."""
+        if W == LANES:
+            _facet_energy(fw, LANE_TOKEN, tslots, facet_local, facet_area, lo, hi, noses, radius)
+        else:
+            _facet_energy(fw, (0,), tslots, facet_local, facet_area, lo, hi, noses, radius)
 
     # ------------------------------------------------------------------ chain
 
@@ -461,7 +578,6 @@ if numba is not None:
         i0,
         nl,
         W,
-        lanes,
         tslots,
         q0,
         ram_w0,
@@ -598,10 +714,14 @@ if numba is not None:
                 x0 = cxs[i, k]
                 y0 = cys[i, k]
             fw[F_DAMPING * W + w] = c_damping[i]
-        # contact damping or friction anywhere in the block (else their terms are 0)
+        # what the facet pass may leave out in this block (see _facet_pass)
         with_rates = mu_contact != 0.0
+        monotone = True
         for w in range(W):
             with_rates = with_rates or c_damping[di[w]] != 0.0
+            for k in range(P):
+                monotone = monotone and cslopes[di[w], k] >= 0.0
+        mode = 2 if with_rates else (0 if monotone else 1)
         # ------------------------------------------------------------------ state
         q = np.empty((d, W))
         v = np.zeros((d, W))
@@ -620,7 +740,8 @@ if numba is not None:
         bf = np.empty((nb, 2, W))
         bt = np.empty((nb, W))
         excess = np.zeros((nb, 3, W))
-        mm = np.empty((d, d, W))
+        mm = np.zeros((d, d, W))
+        lf = np.empty((d, d, W))
         gen = np.empty((d, W))
         acc = np.empty((d, W))
         phi = np.empty((nj, W))
@@ -706,11 +827,8 @@ if numba is not None:
                     rcg[b, 0, w] = cs[b, w] * cg_local[b, 0] - sn[b, w] * cg_local[b, 1]
                     rcg[b, 1, w] = sn[b, w] * cg_local[b, 0] + cs[b, w] * cg_local[b, 1]
             # ---------------------------------------------------------- mass matrix
-            # from the chain's sparsity (see numpy_engine.mass_matrix)
-            for r in range(d):
-                for c in range(d):
-                    for w in range(W):
-                        mm[r, c, w] = 0.0
+            # from the chain's sparsity (see numpy_engine.mass_matrix); its structural
+            # zeros stay as they were set at the start
             for w in range(W):
                 mm[0, 0, w] = mtot
                 mm[1, 1, w] = mtot
@@ -833,44 +951,25 @@ if numba is not None:
                     for kn in range(nk):
                         for w in range(W):
                             fw[F_TOUCH * W + w] = 0.0
-                        if with_rates:
-                            _facet_pass(
-                                fw,
-                                lanes,
-                                tslots,
-                                (0,),
-                                facet_local,
-                                facet_area,
-                                lo,
-                                hi,
-                                nose_u[kn],
-                                radius,
-                                ram_v,
-                                mu_contact,
-                                v_reg,
-                            )
-                        else:
-                            _facet_pass(
-                                fw,
-                                lanes,
-                                tslots,
-                                (),
-                                facet_local,
-                                facet_area,
-                                lo,
-                                hi,
-                                nose_u[kn],
-                                radius,
-                                ram_v,
-                                mu_contact,
-                                v_reg,
-                            )
+                        _facets(
+                            fw,
+                            W,
+                            tslots,
+                            mode,
+                            facet_local,
+                            facet_area,
+                            lo,
+                            hi,
+                            nose_u[kn],
+                            radius,
+                            ram_v,
+                            mu_contact,
+                            v_reg,
+                        )
                         for w in range(W):
                             touched[kn, w] = touched[kn, w] | (fw[F_TOUCH * W + w] != 0.0)
                     if record:
-                        _facet_energy(
-                            fw, lanes, tslots, facet_local, facet_area, lo, hi, nose_u, radius
-                        )
+                        _energies(fw, W, tslots, facet_local, facet_area, lo, hi, nose_u, radius)
                 for w in range(W):
                     fu = fw[F_FORCE_U * W + w]
                     fv = fw[F_FORCE_W * W + w]
@@ -998,7 +1097,7 @@ if numba is not None:
             if record:
                 _stored_energy(mm, v, phi, lane_rx, lane_ry, kin, restraint_e, W)
             # ---------------------------------------------------------- solve
-            # Cholesky of each lane's matrix, mm overwritten; the factor's diagonal is
+            # Cholesky factor of each lane's matrix (lf, lower triangle); its diagonal is
             # kept inverted so the solve multiplies; a non-positive pivot (only from a
             # corrupted state) gives NaN, which the divergence check catches
             for j in range(d):
@@ -1006,33 +1105,33 @@ if numba is not None:
                     sa[w] = mm[j, j, w]
                 for k in range(j):
                     for w in range(W):
-                        sa[w] -= mm[j, k, w] * mm[j, k, w]
+                        sa[w] -= lf[j, k, w] * lf[j, k, w]
                 for w in range(W):
-                    mm[j, j, w] = 1.0 / math.sqrt(sa[w]) if sa[w] > 0.0 else math.nan
+                    lf[j, j, w] = 1.0 / math.sqrt(sa[w]) if sa[w] > 0.0 else math.nan
                 for r in range(j + 1, d):
                     for w in range(W):
                         sa[w] = mm[r, j, w]
                     for k in range(j):
                         for w in range(W):
-                            sa[w] -= mm[r, k, w] * mm[j, k, w]
+                            sa[w] -= lf[r, k, w] * lf[j, k, w]
                     for w in range(W):
-                        mm[r, j, w] = sa[w] * mm[j, j, w]
+                        lf[r, j, w] = sa[w] * lf[j, j, w]
             for r in range(d):
                 for w in range(W):
                     sa[w] = gen[r, w]
                 for k in range(r):
                     for w in range(W):
-                        sa[w] -= mm[r, k, w] * acc[k, w]
+                        sa[w] -= lf[r, k, w] * acc[k, w]
                 for w in range(W):
-                    acc[r, w] = sa[w] * mm[r, r, w]
+                    acc[r, w] = sa[w] * lf[r, r, w]
             for r in range(d - 1, -1, -1):
                 for w in range(W):
                     sa[w] = acc[r, w]
                 for k in range(r + 1, d):
                     for w in range(W):
-                        sa[w] -= mm[k, r, w] * acc[k, w]
+                        sa[w] -= lf[k, r, w] * acc[k, w]
                 for w in range(W):
-                    acc[r, w] = sa[w] * mm[r, r, w]
+                    acc[r, w] = sa[w] * lf[r, r, w]
             # ---------------------------------------------------------- measurements
             if step == 0 and tare:
                 for w in range(W):
@@ -1314,15 +1413,14 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
     diag, tail = _chain_constants(mass, inertia, cg_local, link_local)
     P = p.c_xs.shape[1]
     tslots = (0,) * (TABLE_SLOTS * max(1, math.ceil(P / TABLE_SLOTS)))  # length: a constant
-    lanes = (0,) * (1 if n == 1 else LANES)
-    n_blocks = -(-n // len(lanes))
-    W = len(lanes)
+    W = 1 if n == 1 else LANES
+    n_blocks = -(-n // W)
 
     def blocks(start: int, stride: int) -> None:
         # the compiled block releases the GIL: threads run their blocks side by side
         for blk in range(start, n_blocks, stride):
             i0 = blk * W
-            _block(i0, min(W, n - i0), W, lanes, tslots, *args, diag, tail, *outs)
+            _block(i0, min(W, n - i0), W, tslots, *args, diag, tail, *outs)
 
     threads = max(1, min(numba.get_num_threads(), n_blocks))
     if threads == 1:
