@@ -501,8 +501,43 @@ if numba is not None:
             status[i] = STOPPED
 
     @_jit
+    def _blank(
+        i,
+        lo,
+        hi,
+        r_defl,
+        r_force,
+        r_support,
+        r_axial,
+        r_reac,
+        r_arm,
+        r_mom,
+        r_ang,
+        r_el,
+        r_dmp,
+        r_en,
+    ):
+        """NaN in samples lo..hi - 1 of design i: the samples after it ended."""
+        for s in range(lo, hi):
+            r_defl[i, s] = math.nan
+            r_force[i, s] = math.nan
+            r_support[i, s] = math.nan
+            r_axial[i, s] = math.nan
+            r_mom[i, s] = math.nan
+            for j in range(2):
+                r_reac[i, s, j] = math.nan
+                r_arm[i, s, j] = math.nan
+            for k in range(r_ang.shape[2]):
+                r_ang[i, s, k] = math.nan
+                r_el[i, s, k] = math.nan
+                r_dmp[i, s, k] = math.nan
+            for k in range(r_en.shape[2]):
+                r_en[i, s, k] = math.nan
+
+    @_jit
     def _record(
         di,
+        nl,
         active,
         crossing,
         sample,
@@ -539,12 +574,30 @@ if numba is not None:
         r_en,
         W,
     ):
-        """One output sample of every lane still running (or stopping this step)."""
+        """One output sample of every lane still running (or stopping this step); NaN in
+        the sample of a real lane (of the first ``nl``) that has ended."""
         nj = el.shape[0]
         for w in range(W):
-            if not (active[w] or crossing[w]):
-                continue
             i = di[w]
+            if not (active[w] or crossing[w]):
+                if w < nl:
+                    _blank(
+                        i,
+                        sample,
+                        sample + 1,
+                        r_defl,
+                        r_force,
+                        r_support,
+                        r_axial,
+                        r_reac,
+                        r_arm,
+                        r_mom,
+                        r_ang,
+                        r_el,
+                        r_dmp,
+                        r_en,
+                    )
+                continue
             r0 = reac[0, w] - tare0[w]
             r1 = reac[1, w] - tare1[w]
             r_defl[i, sample] = deflection
@@ -795,7 +848,9 @@ if numba is not None:
         ref_ram = np.zeros(W)
         half_margin = 0.5 * WINDOW_MARGIN
         mtot = tail[0] + m[0]
+        last = 0
         for step in range(n_steps + 1):
+            last = step
             t = step * dt
             ram_v = velocity[step]
             record = step % every == 0
@@ -1186,6 +1241,7 @@ if numba is not None:
             if record:
                 _record(
                     di,
+                    nl,
                     active,
                     crossing,
                     step // every,
@@ -1296,6 +1352,24 @@ if numba is not None:
                 for w in range(W):
                     q[j, w] = qn[j, w] if active[w] else q[j, w]
                     v[j, w] = vn[j, w] if active[w] else v[j, w]
+        # the samples after the block's last step are NaN (the result came unfilled)
+        for w in range(nl):
+            _blank(
+                di[w],
+                last // every + 1,
+                r_defl.shape[1],
+                r_defl,
+                r_force,
+                r_support,
+                r_axial,
+                r_reac,
+                r_arm,
+                r_mom,
+                r_ang,
+                r_el,
+                r_dmp,
+                r_en,
+            )
 
 
 _POOL: tuple[int, object] | None = None
@@ -1320,6 +1394,9 @@ def _array(a, dtype=np.float64) -> np.ndarray:
 
 def run(p: Problem, res: SimulationResult) -> SimulationResult:
     """Run the compiled engine on a prepared problem, filling ``res`` in place.
+
+    Every sample of every history is written (NaN after a design ended), so ``res`` may
+    come uninitialised (``allocate(p, filled=False)``).
 
     Blocks of :data:`LANES` designs (one lane when simulating a single design) run on
     ``numba.get_num_threads()`` threads.

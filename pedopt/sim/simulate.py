@@ -262,14 +262,19 @@ def prepare(rig: Rig, chars: Characteristics, options: SimOptions) -> Problem:
     )
 
 
-def allocate(p: Problem) -> SimulationResult:
-    """An all-NaN result of the problem's size, for an engine to fill."""
+def allocate(p: Problem, filled: bool = True) -> SimulationResult:
+    """An all-NaN result of the problem's size, for an engine to fill.
+
+    ``filled=False`` leaves the histories uninitialised, for an engine that writes every
+    sample itself (the compiled kernel): filling ~50 MB for 1024 designs costs as much
+    as a tenth of simulating them.
+    """
     n = p.n_designs
     nj = p.n_bodies - 1
     n_samples = p.n_steps // p.record_every + 1
 
     def nan(shape):
-        return np.full(shape, np.nan)
+        return np.full(shape, np.nan) if filled else np.empty(shape)
 
     return SimulationResult(
         configuration=p.rig.configuration,
@@ -412,7 +417,7 @@ def simulate(rig: Rig, chars: Characteristics, options: SimOptions) -> Simulatio
     if engine == "numba":
         from pedopt.sim import kernel
 
-        res = kernel.run(problem, allocate(problem))
+        res = kernel.run(problem, allocate(problem, filled=False))
     else:
         # A design whose numbers overflow is flagged DIVERGED by the finiteness checks (as
         # in the kernel); its floating-point warnings must not abort the batch (-W error).
