@@ -35,7 +35,7 @@ from pedopt.sim.types import DIVERGED, STOPPED, Problem, SimulationResult
 
 LANES = 16  # designs per block (four AVX2 registers of doubles per lane loop)
 LANE_TOKEN = (0,) * LANES  # its length tells numba the lane count at compile time
-TABLE_SLOTS = 4  # contact-table segments in the vector loop; longer tables take 8, 12, ...
+TABLE_SLOTS = 3  # contact-table segments in the vector loop (skins have 3); longer: 8, 16...
 WINDOW_MARGIN = 1.0e-3  # m: facets this far from touching a nose stay out of the loop
 
 # Slots of the accumulated work (J), as numpy_engine.State.work.
@@ -68,7 +68,7 @@ STOP_TIME, STOP_DEFLECTION, STOP_MOMENT = 0, 1, 2  # then J totals, then J elast
     F_ENERGY,
     F_TOUCH,
 ) = range(18)
-F_TABLES = 18  # then TABLE_SLOTS-multiple slots each of xs, force slopes, energy slopes
+F_TABLES = 18  # then PM slots each of xs, force slopes, energy slopes (see run)
 
 # numba's cache sees edits to this file only; drop it when forces.py or types.py changed
 ensure_fresh_cache(__file__)
@@ -126,14 +126,12 @@ if numba is not None:
         offset, so LLVM vectorises it. A facet beside the nose or clear of it (as the
         reference skips it) and a facet out of contact add exactly nothing. The length
         of ``mode`` (a compile-time constant) leaves out what is exactly 0 in a block:
-        0, no contact damping or friction and no negative table slope (so the normal
-        force is the elastic one, and nothing dissipates); 1, no damping or friction;
-        2, everything.
+        0, no contact damping, no friction and no negative table slope (so the normal
+        force is the elastic one and nothing dissipates); 1, everything.
         """
         W = len(lanes)
         PM = len(tslots)
-        with_rates = len(mode) == 2  # compile-time constants
-        with_excess = len(mode) >= 1
+        full = len(mode) == 1  # a compile-time constant
         r2 = radius * radius
         cx = F_TABLES * W
         cs = (F_TABLES + PM) * W
@@ -171,7 +169,7 @@ if numba is not None:
                     acc = _segment(acc, x, x0, x1, slope)
                     x0 = x1
                 f_el = _extension(acc, x, x0, slope) * area
-                if with_rates:
+                if full:
                     vu = fw[F_VU * W + w] - fw[F_OMEGA * W + w] * rw
                     vw = fw[F_VW * W + w] + fw[F_OMEGA * W + w] * ru - ram_v
                     rate = -(vu * nu + vw * nw)
@@ -195,7 +193,7 @@ if numba is not None:
                 fw[F_FORCE_U * W + w] += fu
                 fw[F_FORCE_W * W + w] += fv
                 fw[F_TORQUE * W + w] += ru * fv - rw * fu
-                if with_excess:
+                if full:
                     fw[F_EXCESS_U * W + w] += xu
                     fw[F_EXCESS_W * W + w] += xv
                     fw[F_EXCESS_T * W + w] += ru * xv - rw * xu
@@ -241,31 +239,14 @@ if numba is not None:
     def _facets(
         fw, W, tslots, mode, facet_local, facet_area, lo, hi, nose, radius, ram_v, mu, v_reg
     ):
-        """:func:`_facet_pass` compiled for the block's lane count and mode (0, 1 or 2)."""
+        """:func:`_facet_pass` compiled for the block's lane count and mode (0 or 1)."""
         if W == LANES:
-            lanes = LANE_TOKEN
             if mode == 0:
                 _facet_pass(
                     fw,
-                    lanes,
+                    LANE_TOKEN,
                     tslots,
                     (),
-                    facet_local,
-                    facet_area,
-                    lo,
-                    hi,
-                    nose,
-                    radius,
-                    ram_v,
-                    mu,
-                    v_reg,
-                )
-            elif mode == 1:
-                _facet_pass(
-                    fw,
-                    lanes,
-                    tslots,
-                    (0,),
                     facet_local,
                     facet_area,
                     lo,
@@ -279,9 +260,9 @@ if numba is not None:
             else:
                 _facet_pass(
                     fw,
-                    lanes,
+                    LANE_TOKEN,
                     tslots,
-                    (0, 0),
+                    (0,),
                     facet_local,
                     facet_area,
                     lo,
@@ -308,28 +289,12 @@ if numba is not None:
                 mu,
                 v_reg,
             )
-        elif mode == 1:
-            _facet_pass(
-                fw,
-                (0,),
-                tslots,
-                (0,),
-                facet_local,
-                facet_area,
-                lo,
-                hi,
-                nose,
-                radius,
-                ram_v,
-                mu,
-                v_reg,
-            )
         else:
             _facet_pass(
                 fw,
                 (0,),
                 tslots,
-                (0, 0),
+                (0,),
                 facet_local,
                 facet_area,
                 lo,
@@ -630,7 +595,8 @@ if numba is not None:
     def _block(
         i0,
         nl,
-        W,
+        nw,
+        single,
         tslots,
         q0,
         ram_w0,
@@ -691,11 +657,14 @@ if numba is not None:
         status,
         stop_out,
     ):
-        """Designs i0 .. i0 + nl - 1 in the W lanes of one block, to their ends.
+        """Designs i0 .. i0 + nl - 1 in the nw lanes of one block, to their ends.
 
         Loops run over the lanes innermost, on arrays with the lane last, so LLVM
         vectorises most of them; every lane's arithmetic is the reference's, in order.
         """
+        # one design alone: a lane count known at compile time makes every lane loop a
+        # single pass (a block of its own: the batch's loops run over nw lanes)
+        W = 1 if len(single) == 1 else nw
         PM = len(tslots)
         nb = m.shape[0]
         nj = nb - 1
@@ -774,7 +743,7 @@ if numba is not None:
             with_rates = with_rates or c_damping[di[w]] != 0.0
             for k in range(P):
                 monotone = monotone and cslopes[di[w], k] >= 0.0
-        mode = 2 if with_rates else (0 if monotone else 1)
+        mode = 0 if monotone and not with_rates else 1
         # ------------------------------------------------------------------ state
         q = np.empty((d, W))
         v = np.zeros((d, W))
@@ -1489,15 +1458,19 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
     )
     diag, tail = _chain_constants(mass, inertia, cg_local, link_local)
     P = p.c_xs.shape[1]
-    tslots = (0,) * (TABLE_SLOTS * max(1, math.ceil(P / TABLE_SLOTS)))  # length: a constant
+    # the segments' slot count, a compile-time constant: one compiled block serves every
+    # table of up to TABLE_SLOTS points, another up to 8, ...
+    slots = TABLE_SLOTS if P <= TABLE_SLOTS else 8 * math.ceil(P / 8)
+    tslots = (0,) * slots
     W = 1 if n == 1 else LANES
+    single = (0,) if W == 1 else ()
     n_blocks = -(-n // W)
 
     def blocks(start: int, stride: int) -> None:
         # the compiled block releases the GIL: threads run their blocks side by side
         for blk in range(start, n_blocks, stride):
             i0 = blk * W
-            _block(i0, min(W, n - i0), W, tslots, *args, diag, tail, *outs)
+            _block(i0, min(W, n - i0), W, single, tslots, *args, diag, tail, *outs)
 
     threads = max(1, min(numba.get_num_threads(), n_blocks))
     if threads == 1:
