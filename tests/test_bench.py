@@ -96,3 +96,126 @@ def test_real_throughput_run_is_well_formed():
 def test_profile_names_the_simulator():
     rows = profile_generation(n_designs=4)
     assert any("simulate" in row["function"] for row in rows)
+
+
+@pytest.fixture
+def stubbed_both(monkeypatch):
+    """The current kernel takes 4 ms + 1 ms per design, the previous one three times that."""
+    clock = FakeClock()
+    calls: list[tuple[str, int]] = []
+
+    def fake(kind: str, factor: float):
+        def run(rig, chars, options):
+            n = chars.n_designs
+            calls.append((kind, n))
+            clock.now += (0.004 + 0.001 * n) * factor
+            return SimpleNamespace(
+                status=np.zeros(n, dtype=np.int8),
+                **{
+                    f: np.full((n, 3), 1.0 if kind == "new" else 1.0 + 1e-12)
+                    for f in ("moment", "ram_force", "elastic", "damping", "energy")
+                },
+            )
+
+        return run
+
+    monkeypatch.setattr(bench, "simulate", fake("new", 1.0))
+    monkeypatch.setattr(bench, "simulate_previous", fake("old", 3.0))
+    monkeypatch.setattr(bench, "prepare", lambda rig, chars, options: SimpleNamespace(n_steps=10))
+    monkeypatch.setattr(bench, "time", SimpleNamespace(perf_counter=clock.perf_counter))
+    return calls
+
+
+def test_previous_kernel_is_timed_right_after_the_current_one(stubbed_both):
+    calls = stubbed_both
+    r = simulator_throughput("thigh_mid_span", batch_sizes=(1, 8), repeats=2, previous=True)
+    # warm-up of each, then every batch: current, previous; then both on the largest batch
+    assert calls == [
+        ("new", 1),
+        ("old", 1),
+        ("new", 1),
+        ("old", 1),
+        ("new", 8),
+        ("old", 8),
+        ("new", 1),
+        ("old", 1),
+        ("new", 8),
+        ("old", 8),
+        ("new", 8),
+        ("old", 8),
+    ]
+    rows = {row["batch"]: row for row in r["results"]}
+    for n in (1, 8):
+        assert rows[n]["median_s"] == pytest.approx(0.004 + 0.001 * n, rel=1e-9)
+        assert rows[n]["previous_median_s"] == pytest.approx(3 * (0.004 + 0.001 * n), rel=1e-9)
+        assert rows[n]["speedup_vs_previous"] == pytest.approx(3.0, rel=1e-9)
+        assert rows[n]["previous_designs_per_s"] == pytest.approx(n / (3 * (0.004 + 0.001 * n)))
+    # the outputs compared: 1 against 1 + 1e-12, relative to the previous kernel's values
+    assert r["max_relative_difference_vs_previous"] == pytest.approx(1e-12 / (1 + 1e-12))
+
+
+def test_max_relative_difference_sees_nans_and_scale():
+    a = np.array([[1.0, np.nan], [4.0, -2.0]])
+    assert bench.max_relative_difference(a, a.copy()) == 0.0
+    assert bench.max_relative_difference(a, a + 0.4) == pytest.approx(0.1)
+    b = a.copy()
+    b[0, 0] = np.nan
+    assert bench.max_relative_difference(a, b) == math.inf
+
+
+def _record() -> dict:
+    rows = [
+        {
+            "batch": b,
+            "median_s": b / r,
+            "designs_per_s": r,
+            "previous_designs_per_s": r / 3,
+            "speedup_vs_previous": 3.0,
+            "speedup_vs_batch1": r / 500.0,
+        }
+        for b, r in ((1, 500.0), (1024, 3100.0))
+    ]
+    sim = {
+        "study": "leg",
+        "configuration": "leg_mid_span",
+        "bodies": 4,
+        "steps": 2800,
+        "repeats": 5,
+        "results": rows,
+        "max_relative_difference_vs_previous": 0.0,
+    }
+    return {
+        "started": "2026-12-15T03:00:00",
+        "machine": {
+            "cpus": 2,
+            "load_average_at_start": [1.25, 1, 1],
+            "load_average_at_end": [1.5, 1, 1],
+        },
+        "simulator": [sim, dict(sim, study="examples/x/study.toml", configuration="tibia")],
+        "paper_budget": {
+            "designs": 6804,
+            "configurations": 3,
+            "simulations": 20412,
+            "batch": 1024,
+            "wall_s": 12.5,
+            "simulations_per_s": 1633.0,
+        },
+    }
+
+
+def test_readme_section_is_written_from_the_record(tmp_path):
+    text = bench.performance_section(_record())
+    assert text.startswith("## Performance\n")
+    assert "load average 1.2 at the start and 1.5 at the end" in text
+    assert "| leg_mid_span | 4 | 2800 | 500 | 3100 | 1033 | 3.00x | 3.00x | 0e+00 |" in text
+    assert "tibia (example)" in text
+    # targets: 3100 /s meets 3000 /s; 2.0 ms alone misses 1.5 ms; 12.5 s misses 10 s
+    assert "| >= 3000 /s | yes |" in text
+    assert "| <= 1.5 ms | **no** |" in text and "| <= 10 s | **no** |" in text
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n\n## Before\nkept\n\n## Performance\nold table\n\n## After\nkept too\n")
+    bench.write_readme_section(readme, _record())
+    out = readme.read_text()
+    assert "old table" not in out and out.count("## Performance") == 1
+    assert out.startswith("# x\n\n## Before\nkept\n\n## Performance\n")
+    assert out.endswith("\n## After\nkept too\n")
