@@ -155,6 +155,7 @@ class Run:
         self.history: list[dict[str, Any]] = []
         self.timings = {"doe_s": 0.0, "nsga2_s": 0.0, "io_s": 0.0}
         self.doe_state: DOEState | None = None
+        self._doe_bytes: tuple[tuple[Any, ...], bytes] | None = None
         self.algorithm: NSGA2 | None = None
         self.stage = "doe"
         self.stop_reason = ""
@@ -195,6 +196,16 @@ class Run:
     def ckpt(self) -> Path:
         return self.dir / CHECKPOINT
 
+    def _doe_json(self) -> bytes:
+        """The DOE state as JSON; the same bytes again while it is unchanged (all through
+        NSGA-II, whose every generation writes a checkpoint: encoding it was half the I/O)."""
+        s = self.doe_state
+        assert s is not None
+        key = (len(s.q2_history), s.stop_reason, hash(s.X.tobytes()), hash(s.F.tobytes()))
+        if self._doe_bytes is None or self._doe_bytes[0] != key:
+            self._doe_bytes = (key, _json_bytes(s.to_dict()))
+        return self._doe_bytes[1]
+
     def save_checkpoint(self) -> None:
         t0 = time.perf_counter()
         ev = self.evaluator
@@ -211,7 +222,7 @@ class Run:
         np.savez(buf, **payload)
         files = {self.ckpt / "evaluations.npz": buf.getvalue()}
         if self.doe_state is not None:
-            files[self.ckpt / "doe_state.json"] = _json_bytes(self.doe_state.to_dict())
+            files[self.ckpt / "doe_state.json"] = self._doe_json()
         if self.algorithm is not None:
             files[self.ckpt / "algorithm.pkl"] = pickle.dumps(self.algorithm)
         files[self.ckpt / "state.json"] = _json_bytes(
