@@ -317,13 +317,22 @@ def _design_tables(run: RunData, sel: dict[str, Any]) -> str:
             f"<h4>{_e(r)} restraint (damping {_f(t['damping_Nms'], '.4g')} Nms)</h4>"
             + _table(["angle (rad)", "moment (Nm)"], rows, text_cols=0)
         )
-    skin = tables["skin"]
+    skin = tables.get("skin")
+    if skin is None:
+        pads = {r.spec.name: r.spec.pad for r in run.study.rigs.values() if r.spec.pad}
+        out.append(
+            "<h4>contact</h4><p>The model has no skin: the impactor's pad characteristic "
+            f"of the rig file is used ({_e(', '.join(pads))}).</p>"
+        )
+        return "".join(out)
     rows = [
         [_f(p, ".5g"), _f(s, ".5g")]
         for p, s in zip(skin["penetration_m"], skin["stress_Pa"], strict=True)
     ]
+    damping = f" (contact damping {_f(skin['damping_Pa_s_m'], '.4g')} Pa s/m)"
     out.append(
-        "<h4>skin contact</h4>" + _table(["penetration (m)", "stress (Pa)"], rows, text_cols=0)
+        f"<h4>skin contact{damping}</h4>"
+        + _table(["penetration (m)", "stress (Pa)"], rows, text_cols=0)
     )
     return "".join(out)
 
@@ -550,6 +559,57 @@ def _uncertainty(run: RunData) -> str:
     return "".join(out)
 
 
+def _validation(run: RunData) -> str:
+    from pedopt.validate import SCHREIBER_SOURCE, VALIDATION_CSV, VALIDATION_PNG
+
+    path = run.dir / VALIDATION_CSV
+    if not path.is_file():
+        return (
+            '<p class="missing">Not validated yet: <code>pedopt validate '
+            f"{_e(run.dir)}</code> bends the selected design at test speed and at 0.01 m/s "
+            "and compares the ratio with Schreiber et al.'s 1.69.</p>"
+        )
+    frame = pd.read_csv(path)
+    chosen = frame[frame["selected"]] if frame["selected"].any() else frame.head(0)
+    rows = [
+        [
+            _e(r.configuration),
+            _f(r.peak_dynamic_Nm, ".0f"),
+            _f(r.peak_quasi_static_Nm, ".0f"),
+            _f(r.peak_ratio, ".2f"),
+            _f(r.stiffness_dynamic_Nm_per_mm, ".1f"),
+            _f(r.stiffness_quasi_static_Nm_per_mm, ".1f"),
+            _f(r.stiffness_ratio, ".2f"),
+            _f(r.target_ratio, ".2f"),
+        ]
+        for r in chosen.itertuples()
+    ]
+    header = [
+        "configuration",
+        "peak at test speed (Nm)",
+        "peak quasi-static (Nm)",
+        "peak ratio",
+        "stiffness at test speed (Nm/mm)",
+        "stiffness quasi-static (Nm/mm)",
+        "stiffness ratio",
+        "target",
+    ]
+    others = frame["eval"].nunique() - (1 if len(chosen) else 0)
+    return "".join(
+        [
+            f"<p>The selected design bent at the test speed and at "
+            f"{_f(frame['quasi_static_speed_m_s'].iloc[0], 'g')} m/s; the stiffness is the "
+            "slope over the first half of the bone phase. Target: "
+            f"{_e(SCHREIBER_SOURCE)}.</p>",
+            _table(header, rows),
+            f'<p class="note">{others} other design(s) are in validation.csv.</p>'
+            if others
+            else "",
+            _img_file(run.dir / VALIDATION_PNG, "dynamic against quasi-static response"),
+        ]
+    )
+
+
 def _timings(run: RunData, seconds: float) -> str:
     rows = [
         [_e(TIMING_NAMES.get(k, k.removesuffix("_s").replace("_", " "))), _f(v, ".2f")]
@@ -590,6 +650,8 @@ def build_report(run: RunData) -> str:
         _design_tables(run, sel),
         "<h2>Injury moments</h2>",
         _injury(run),
+        "<h2>Dynamic and quasi-static response</h2>",
+        _validation(run),
         "<h2>Uncertainty of the injury criteria</h2>",
         _uncertainty(run),
         "<h2>Timings</h2>",
@@ -599,13 +661,16 @@ def build_report(run: RunData) -> str:
 
 
 def write_report(
-    run_dir: str | os.PathLike,
+    run: RunData | str | os.PathLike,
     out: str | os.PathLike | None = None,
     *,
     corridor_dir: str | os.PathLike | None = None,
+    study_file: str | os.PathLike | None = None,
 ) -> Path:
-    """Write the report of a run (default ``RUN_DIR/report.html``); return its path."""
-    run = open_run(run_dir, corridor_dir=corridor_dir)
+    """Write the report of a run (an open one, or a run directory; default
+    ``RUN_DIR/report.html``); return its path."""
+    if not isinstance(run, RunData):
+        run = open_run(run, corridor_dir=corridor_dir, study_file=study_file)
     path = Path(out) if out is not None else run.dir / REPORT_NAME
     if path.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"report output {path}; expected a file name ending in .html")

@@ -30,6 +30,8 @@ DOE = "doe.csv"
 DOE_Q2 = "doe_q2.csv"
 HISTORY = "history.csv"
 PARETO = "pareto.csv"
+COLUMNS_FILE = "columns.csv"
+"""Unit and meaning of every column of evaluations.csv and pareto.csv."""
 SELECTED = "selected.json"
 INJURY = "injury.csv"
 REPORT = "report.html"
@@ -48,20 +50,31 @@ def corridor_digest(study: Study) -> str:
     return h.hexdigest()[:16]
 
 
+def content_digest(model: Any) -> str:
+    """Hash of a model's resolved content (a variant and the file it extends, together)."""
+    text = json.dumps(model.raw, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def model_digest(path: Path) -> str:
-    """Hash of a model file."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    """Hash of a rig or study file's content (its comments do not count)."""
+    text = json.dumps(load_toml(path), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def resolved_config(study: Study, settings: OptimiseSettings) -> dict[str, Any]:
     """The complete run configuration written to ``config.toml`` and compared on resume."""
+    rig_files = {n: r.spec.source_path for n, r in study.rigs.items()}
     return {
         "segment": study.segment,
+        "study": str(study.source_path),
+        "study_digest": model_digest(study.source_path),
+        "rig_digests": {n: model_digest(p) for n, p in rig_files.items()},
         "corridor_dir": str(study.corridor_dir),
         "corridor_digest": corridor_digest(study),
         "corridors": {n: c.provenance for n, c in study.corridors.items()},
         "model_config": str(study.model.source_path),
-        "model_digest": model_digest(study.model.source_path),
+        "model_digest": content_digest(study.model),
         "variables": study.space.names,
         "settings": settings.to_dict(),
     }
@@ -184,13 +197,15 @@ def open_run(
     *,
     corridor_dir: str | os.PathLike | None = None,
     segment: str | None = None,
+    study_file: str | os.PathLike | None = None,
 ) -> RunData:
     """Read a run directory back: its config, settings, study, manifest and selection.
 
     The corridors and model are reloaded from the paths in ``config.toml`` (or
     ``corridor_dir``) and must hash to the digests recorded there: a design simulated
     against changed corridors or a changed model would not be the calibrated one.
-    ``segment``, when given, must be the run's segment.
+    ``segment``, when given, must be the run's segment; ``study_file`` replaces the study
+    file recorded in ``config.toml`` (a study folder that moved).
     """
     run_dir = Path(run_dir)
     if not is_run_dir(run_dir):
@@ -209,7 +224,7 @@ def open_run(
     profile = str(table.pop("profile", "run"))
     settings = settings_from_dict(table, profile, f"{run_dir / CONFIG}: [settings]")
     study = load_study(
-        run_segment,
+        study_file if study_file is not None else config.get("study", run_segment),
         corridor_dir=corridor_dir if corridor_dir is not None else config["corridor_dir"],
         model_path=config.get("model_config"),
         travel_margin_m=settings.travel_margin_mm * 1e-3,
@@ -221,12 +236,19 @@ def open_run(
             f"{digest} != {config['corridor_digest']} in config.toml); expected the corridors "
             "the run calibrated against (pass --corridors DIR)"
         )
-    digest = model_digest(study.model.source_path)
+    digest = content_digest(study.model)
     if digest != config["model_digest"]:
         raise UserError(
             f"the model config {study.model.source_path} changed since run {run_dir} (digest "
             f"{digest} != {config['model_digest']}); expected the model the run used"
         )
+    for name, rig in study.rigs.items():
+        recorded = config.get("rig_digests", {}).get(name)
+        if recorded is not None and model_digest(rig.spec.source_path) != recorded:
+            raise UserError(
+                f"the rig file {rig.spec.source_path} changed since run {run_dir}; expected "
+                "the rig the run used"
+            )
     manifest_path = run_dir / MANIFEST
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     selected_path = run_dir / SELECTED

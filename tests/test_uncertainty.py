@@ -45,8 +45,8 @@ from pedopt.uncertainty.explore import reflect, walk
 from pedopt.uncertainty.moments import InjuryMoments, weighted_quantiles
 from pedopt.uncertainty.pipeline import Analysis, Progress, run_uncertainty
 from pedopt.uncertainty.settings import risk_target_sd, uncertainty_settings
-from pedopt.uncertainty.sobol import Region, output_names, sobol_region
-from pedopt.uncertainty.spread import identifiability, interval_text
+from pedopt.uncertainty.sobol import Region, SobolBudget, output_names, sobol_region
+from pedopt.uncertainty.spread import Variables, identifiability, interval_text
 
 REPO = Path(__file__).resolve().parent.parent
 VARYING = ("wall_s", "run_dir")  # wall times and where a calibration lives may differ
@@ -193,14 +193,16 @@ def _region_frame(tmp_path, method, seed=0):
         _toy,
         ["f", "g", "never"],
         [f"x{i}" for i in range(d)],
-        method=method,
-        n_base=1024,
-        n_train=96,
-        surrogate_n_base=1024,
-        n_bootstrap=200,
-        confidence=0.99,
+        SobolBudget(
+            method=method,
+            n_base=1024,
+            n_train=96,
+            surrogate_n_base=1024,
+            n_bootstrap=200,
+            confidence=0.99,
+            block_rows=1000,
+        ),
         simulations_per_design=2,
-        block_rows=1000,
         checkpoint=tmp_path / f"{method}-{seed}.npz",
         progress=lambda m: None,
     )
@@ -251,32 +253,34 @@ def test_sobol_block_checkpoint_resumes_to_the_same_indices(tmp_path):
             raise KeyboardInterrupt
         return _toy(X)
 
-    kwargs = dict(
+    budget = SobolBudget(
         method="simulator",
         n_base=256,
         n_train=16,
         surrogate_n_base=16,
         n_bootstrap=50,
         confidence=0.95,
-        simulations_per_design=1,
         block_rows=300,
+    )
+    kwargs = dict(
+        simulations_per_design=1,
         checkpoint=tmp_path / "b.npz",
         progress=lambda m: None,
     )
     region = Region("bounds", np.zeros(6), np.ones(6), 4)
     names = [f"x{i}" for i in range(6)]
     with pytest.raises(KeyboardInterrupt):
-        sobol_region(region, interrupted, ["f", "g", "never"], names, **kwargs)
+        sobol_region(region, interrupted, ["f", "g", "never"], names, budget, **kwargs)
     seen = []
 
     def counting(X):
         seen.append(len(X))
         return _toy(X)
 
-    resumed = sobol_region(region, counting, ["f", "g", "never"], names, **kwargs)
+    resumed = sobol_region(region, counting, ["f", "g", "never"], names, budget, **kwargs)
     assert sum(seen) == 256 * 8 - 600  # two blocks of 300 were kept
     kwargs["checkpoint"] = tmp_path / "fresh.npz"
-    fresh = sobol_region(region, _toy, ["f", "g", "never"], names, **kwargs)
+    fresh = sobol_region(region, _toy, ["f", "g", "never"], names, budget, **kwargs)
     pd.testing.assert_frame_equal(resumed.drop(columns="wall_s"), fresh.drop(columns="wall_s"))
 
 
@@ -307,10 +311,7 @@ def test_identifiability_needs_a_large_local_index_and_a_narrow_near_optimal_spr
     )
     truth = np.array([5.1, 8.0, 3.0])
     table = identifiability(
-        ["x0", "x1", "x2"],
-        ["rad", "Nm", "Nms"],
-        lower,
-        upper,
+        Variables(["x0", "x1", "x2"], ["rad", "Nm", "Nms"], lower, upper),
         near[0],
         _toy_sobol_tables(),
         near,
@@ -327,10 +328,7 @@ def test_identifiability_needs_a_large_local_index_and_a_narrow_near_optimal_spr
     assert table.loc[0, "truth_unit"] == pytest.approx(0.51)
     assert bool(table.loc[0, "truth_in_near_range"])
     few = identifiability(
-        ["x0", "x1", "x2"],
-        ["rad", "Nm", "Nms"],
-        lower,
-        upper,
+        Variables(["x0", "x1", "x2"], ["rad", "Nm", "Nms"], lower, upper),
         near[0],
         _toy_sobol_tables(),
         near[:4],

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from pedopt.cli.common import add_run_sources, positive_int
+
 
 def register(p: argparse.ArgumentParser) -> None:
     p.description = (
@@ -18,16 +20,20 @@ def register(p: argparse.ArgumentParser) -> None:
         default=None,
         help="output file (default RUN_DIR/<segment>_eval<ID>_characteristics.json|.xml)",
     )
-    p.add_argument("--segment", choices=["leg", "thigh"], help="refuse a run of another segment")
-    p.add_argument("--id-start", type=int, default=1, help="first MADYMO function ID (default 1)")
+    p.add_argument("--segment", help="refuse a run of another segment (e.g. leg, thigh)")
     p.add_argument(
-        "--corridors", default=None, help="corridor folder (default: the run's config.toml)"
+        "--id-start", type=positive_int, default=1, help="first MADYMO function ID (default 1)"
     )
+    add_run_sources(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from pedopt.export import export_design
+    from pedopt.io import check_writable
+
+    if args.out is not None:
+        check_writable(args.out, option="--out")
 
     path = export_design(
         args.run_dir,
@@ -36,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
         out=args.out,
         segment=args.segment,
         corridor_dir=args.corridors,
+        study_file=args.study,
         id_start=args.id_start,
     )
     print(f"wrote {path}")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from pedopt.cli.common import add_run_sources, positive_float
+
 
 def register(p: argparse.ArgumentParser) -> None:
     p.description = (
@@ -20,7 +22,7 @@ def register(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--travel-factor",
-        type=float,
+        type=positive_float,
         default=1.5,
         help="ram travel as a multiple of the corridor's last deflection (default 1.5)",
     )
@@ -29,9 +31,7 @@ def register(p: argparse.ArgumentParser) -> None:
         default=None,
         help="risk-curve TOML (default: risk_curves.toml beside the run's corridors)",
     )
-    p.add_argument(
-        "--corridors", default=None, help="corridor folder (default: the run's config.toml)"
-    )
+    add_run_sources(p)
     p.set_defaults(func=run)
 
 
@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from pedopt.rundir import open_run
 
-    run = open_run(args.run_dir, corridor_dir=args.corridors)
+    run = open_run(args.run_dir, corridor_dir=args.corridors, study_file=args.study)
     result = compute_injury(
         run,
         args.design,

@@ -8,20 +8,29 @@ import math
 from pathlib import Path
 from typing import Any
 
+from pedopt.cli import add_study_arguments, study_target
+from pedopt.cli.common import announce_compile
 from pedopt.errors import UserError
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("segment", choices=["leg", "thigh"])
+    add_study_arguments(parser)
     parser.add_argument(
-        "--location", required=True, choices=["proximal_third", "mid_span", "distal_third"]
+        "--location",
+        choices=["proximal_third", "mid_span", "distal_third"],
+        help="ram location of a shipped configuration (SEGMENT_LOCATION)",
+    )
+    parser.add_argument(
+        "--configuration", metavar="NAME", help="a configuration of the study, by name"
     )
     parser.add_argument(
         "--params",
         help="CSV (one design per row, named variable columns) or a "
         "selected.json; default: the paper's Table 4 design",
     )
-    parser.add_argument("--dt", type=float, default=1e-5, help="time step in s (default 1e-5)")
+    parser.add_argument(
+        "--dt", type=float, default=1e-5, help="time step in s, at most 1e-4 (default 1e-5)"
+    )
     parser.add_argument("--speed", type=float, help="ram speed in m/s (default: the corridor's)")
     parser.add_argument("--out", help="write the histories to this CSV")
     parser.add_argument("--plot", help="write a moment-deflection plot over the corridor (PNG)")
@@ -35,18 +44,25 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(func=run)
 
 
+HISTORY_INTERVAL_S = 1e-4  # SimOptions' default sampling of the histories
+MAX_STEPS = 10_000_000  # ~20 s of the compiled engine per design, and its histories in memory
+
+
 def _check_number(value: float | None, option: str, ok: bool, expected: str) -> None:
     if value is not None and not ok:
         raise UserError(f"{option} {float(value):g}: expected {expected}")
 
 
 def check_options(args: argparse.Namespace) -> None:
-    """Refuse bad numeric options by their command-line names, before any work."""
+    """Refuse bad numeric options and unwritable outputs by their command-line names."""
+    from pedopt.filters import cfc_coefficients
+    from pedopt.io import check_writable
+
     _check_number(
         args.dt,
         "--dt",
-        math.isfinite(args.dt) and 0 < args.dt <= 1e-3,
-        "a time step in (0, 1e-3] s",
+        math.isfinite(args.dt) and 0 < args.dt <= HISTORY_INTERVAL_S,
+        f"a time step in (0, {HISTORY_INTERVAL_S:g}] s (at most the histories' sample interval)",
     )
     if args.speed is not None:
         _check_number(
@@ -60,6 +76,43 @@ def check_options(args: argparse.Namespace) -> None:
         "--cfc",
         math.isfinite(args.cfc) and args.cfc >= 0,
         "a channel frequency class >= 0 (0: raw moment only)",
+    )
+    if args.cfc > 0:
+        highest = 1.0 / (4.0 * 2.0775 * HISTORY_INTERVAL_S)
+        try:
+            cfc_coefficients(args.cfc, HISTORY_INTERVAL_S)
+        except ValueError:
+            raise UserError(
+                f"--cfc {args.cfc:g}: expected a class below {highest:.0f}, which the "
+                f"{HISTORY_INTERVAL_S:g} s sample interval of the histories can resolve "
+                "(0: raw moment only)"
+            ) from None
+    for option in ("out", "plot"):
+        if getattr(args, option):
+            check_writable(getattr(args, option), option=f"--{option}")
+
+
+def check_steps(duration_s: float, dt: float, what: str) -> None:
+    """Refuse a test so slow, or a step so small, that one design would never finish.
+
+    ``what`` names the motion (``--speed 0.01 m/s``, ``the rig's 1.5 m/s``, ...).
+    """
+    steps = duration_s / dt
+    if steps > MAX_STEPS:
+        raise UserError(
+            f"{what} with --dt {dt:g} s needs {steps:.3g} time steps; expected at most "
+            f"{MAX_STEPS:.0e} (a faster --speed or a larger --dt)"
+        )
+
+
+def _duration(spec: Any, travel_m: float, speed: float | None) -> tuple[float, str]:
+    """How long the impactor moves (an upper bound for a table), and the motion in words."""
+    if speed is not None:
+        return travel_m / speed, f"--speed {speed:g} m/s over {travel_m * 1e3:.0f} mm"
+    if spec.motion_table is not None:
+        return float(spec.motion_table[0][-1]), "the rig's displacement table"
+    return travel_m / spec.speed_m_s, (
+        f"the rig's {spec.speed_m_s:g} m/s over {travel_m * 1e3:.0f} mm"
     )
 
 
@@ -102,12 +155,14 @@ def run(args: argparse.Namespace) -> int:
     from pedopt.sim.simulate import simulate
     from pedopt.study import load_study
 
-    study = load_study(args.segment, corridor_dir=args.corridors)
-    name = f"{args.segment}_{args.location}"
+    study = load_study(study_target(args), corridor_dir=args.corridors)
+    if (args.location is None) == (args.configuration is None):
+        raise UserError("give --location (shipped segments) or --configuration NAME")
+    name = args.configuration or f"{study.segment}_{args.location}"
     if name not in study.rigs:
         raise UserError(
-            f"no {args.segment} configuration at {args.location!r} in {study.corridor_dir}; "
-            "available: " + ", ".join(c.split("_", 1)[1] for c in study.rigs)
+            f"no configuration {name!r} in this study (with the corridors of "
+            f"{study.corridor_dir}); available: {', '.join(study.rigs)}"
         )
     space = study.space
     if args.params:
@@ -120,6 +175,9 @@ def run(args: argparse.Namespace) -> int:
     if args.speed is not None:
         changes["ram_speed"] = args.speed
     options = study.sim_options(name, **changes)
+    duration, motion = _duration(study.rigs[name].spec, options.travel, args.speed)
+    check_steps(duration, args.dt, motion)
+    announce_compile(options.engine)
     res = simulate(study.rigs[name], space.decode(X), options)
     out = Path(args.out) if args.out else None
     if out:

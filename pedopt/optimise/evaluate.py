@@ -24,6 +24,7 @@ from pedopt.model.space import ParameterSpace
 from pedopt.objectives import METRICS as METRICS  # re-exported for the driver
 from pedopt.objectives import ObjectiveSettings, combine, configuration_metrics, metric_names
 from pedopt.parallel import (
+    CONNECT_TIMEOUT_S,
     DEFAULT_PER_DESIGN_S,
     MAX_OVERHEAD,
     Backend,
@@ -38,6 +39,9 @@ from pedopt.sim.simulate import simulate
 from pedopt.sim.types import SimOptions
 from pedopt.study import Study
 
+SIMULATOR_S, OBJECTIVES_S = "simulator_s", "objectives_s"
+"""Keys of a task's seconds in the simulator and in the objectives, beside its metrics."""
+
 
 def simulate_chunk(
     rig: Rig,
@@ -47,8 +51,12 @@ def simulate_chunk(
     corridor: Corridor,
     settings: ObjectiveSettings,
     single_thread: bool,
-) -> dict[str, np.ndarray]:
-    """Simulate designs X on one rig and score them (runs inside a worker)."""
+) -> dict[str, Any]:
+    """Simulate designs X on one rig and score them (runs inside a worker).
+
+    Returns the metrics (arrays) and the seconds spent in the simulator and in the
+    objectives (:data:`SIMULATOR_S`, :data:`OBJECTIVES_S`).
+    """
     if single_thread:
         try:  # one numba thread per worker: the workers already fill the cores
             import numba
@@ -56,9 +64,15 @@ def simulate_chunk(
             numba.set_num_threads(1)
         except ImportError:  # pragma: no cover
             pass
+    t0 = time.perf_counter()
     result = simulate(rig, space.decode(X, check_bounds=False), options)
+    t1 = time.perf_counter()
     metrics = configuration_metrics(result, corridor, settings)
-    return {k: metrics[k] for k in metric_names(settings)}
+    out: dict[str, Any] = {k: metrics[k] for k in metric_names(settings)}
+    # where the task's time went: the evaluator sums these into its call records
+    out[SIMULATOR_S] = t1 - t0
+    out[OBJECTIVES_S] = time.perf_counter() - t1
+    return out
 
 
 def chunk_bounds(n: int, n_chunks: int) -> list[tuple[int, int]]:
@@ -74,7 +88,8 @@ class Evaluator:
 
     ``jobs > 1`` runs the chunks in local loky processes, ``scheduler`` (``local:N``
     or ``tcp://HOST:PORT``) on Dask; both are validated here, and the workers are
-    started on the first evaluation. ``chunk_size`` fixes the designs per task
+    started on the first evaluation (or by :meth:`start`); ``connect_timeout`` bounds
+    the wait for a ``tcp://`` scheduler. ``chunk_size`` fixes the designs per task
     (default: the adaptive rule of :mod:`pedopt.parallel`). ``dispatch`` records,
     per call, the chunk sizes, wall and simulation time and the overhead fraction.
     """
@@ -85,6 +100,7 @@ class Evaluator:
     jobs: int = 1
     scheduler: str | None = None
     chunk_size: int | None = None
+    connect_timeout: float = CONNECT_TIMEOUT_S
     log_X: list[np.ndarray] = field(default_factory=list)
     log_F: list[np.ndarray] = field(default_factory=list)
     log_metrics: list[np.ndarray] = field(default_factory=list)  # rows, metric_columns
@@ -95,7 +111,7 @@ class Evaluator:
     _per_design_s: float | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        check_backend(self.jobs, self.scheduler)
+        check_backend(self.jobs, self.scheduler, self.connect_timeout)
         cs = self.chunk_size
         if cs is not None and (isinstance(cs, bool) or not isinstance(cs, int) or cs < 1):
             raise ValueError(f"chunk_size = {cs!r}; expected a positive integer or None (adaptive)")
@@ -114,7 +130,7 @@ class Evaluator:
     def backend(self) -> Backend:
         """The backend, started (and its per-task overhead measured) on first use."""
         if self._backend is None:
-            backend = open_backend(self.jobs, self.scheduler)
+            backend = open_backend(self.jobs, self.scheduler, self.connect_timeout)
             try:
                 name = self.study.configurations[0]
                 # the payload of a real task: rig, space, options, ... and a typical chunk
@@ -125,6 +141,10 @@ class Evaluator:
                 raise
             self._backend = backend
         return self._backend
+
+    def start(self) -> None:
+        """Start the backend now, so that an unreachable cluster fails before any work."""
+        _ = self.backend
 
     def close(self) -> None:
         """Release the backend: the Dask client and any LocalCluster started for it.
@@ -191,13 +211,27 @@ class Evaluator:
         for (name, a, b), (out, _) in zip(tasks, outputs, strict=True):
             for k in metrics:
                 per_config[name][k][a:b] = out[k]
-        self._record(tasks, [s for _, s in outputs], wall, slots)
+        self._record(
+            tasks,
+            [s for _, s in outputs],
+            wall,
+            slots,
+            (
+                sum(out[SIMULATOR_S] for out, _ in outputs),
+                sum(out[OBJECTIVES_S] for out, _ in outputs),
+            ),
+        )
         F = combine(per_config, self.settings)
         columns = {f"{n}_{k}": per_config[n][k] for n in names for k in metrics}
         return F, pd.DataFrame(columns, columns=self.metric_columns)
 
     def _record(
-        self, tasks: list[tuple[str, int, int]], seconds: list[float], wall: float, slots: int
+        self,
+        tasks: list[tuple[str, int, int]],
+        seconds: list[float],
+        wall: float,
+        slots: int,
+        split: tuple[float, float],
     ) -> None:
         sizes = np.array([b - a for _, a, b in tasks])
         compute = float(sum(seconds))
@@ -212,6 +246,9 @@ class Evaluator:
                 "chunk_max": int(sizes.max()),
                 "wall_s": round(wall, 6),
                 "simulate_s": round(compute, 6),
+                # of it, in the simulator and in the objectives (the rest: task overhead)
+                SIMULATOR_S: round(split[0], 6),
+                OBJECTIVES_S: round(split[1], 6),
                 # worker-slot time not spent simulating: dispatch, transfer, idle tail
                 "overhead_fraction": round(max(0.0, 1.0 - compute / busy), 4) if busy else 0.0,
             }

@@ -226,7 +226,8 @@ def prepare(rig: Rig, chars: Characteristics, options: SimOptions) -> Problem:
     grip_u0 = (ps.parent[:, gb] + rotate(grip_local, ps.c[:, gb], ps.s[:, gb]))[..., 0]
 
     def per_design(value, shape):
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float), shape))
+        # an owned, writable copy: numba compiles a second kernel for read-only arrays
+        return np.array(np.broadcast_to(np.asarray(value, dtype=float), shape), order="C")
 
     stop = np.inf if options.stop_moment is None else options.stop_moment
     support = options.moment_support or rig.spec.moment_support
@@ -246,8 +247,8 @@ def prepare(rig: Rig, chars: Characteristics, options: SimOptions) -> Problem:
         r_slopes=np.ascontiguousarray(_table_slopes(r_xs, r_ys)),
         damping=np.ascontiguousarray(chars.damping, dtype=float),
         rate_limit=per_design(options.rate_limit, (n, nb - 1)),
-        c_xs=np.ascontiguousarray(c_xs, dtype=float),
-        c_ys=np.ascontiguousarray(c_ys, dtype=float),
+        c_xs=np.array(c_xs, dtype=float, order="C"),
+        c_ys=np.array(c_ys, dtype=float, order="C"),
         c_slopes=np.ascontiguousarray(_table_slopes(np.asarray(c_xs), np.asarray(c_ys))),
         c_damping=np.ascontiguousarray(c_damping, dtype=float),
         stop_moment=per_design(stop, (n,)),
@@ -261,14 +262,19 @@ def prepare(rig: Rig, chars: Characteristics, options: SimOptions) -> Problem:
     )
 
 
-def allocate(p: Problem) -> SimulationResult:
-    """An all-NaN result of the problem's size, for an engine to fill."""
+def allocate(p: Problem, filled: bool = True) -> SimulationResult:
+    """An all-NaN result of the problem's size, for an engine to fill.
+
+    ``filled=False`` leaves the histories uninitialised, for an engine that writes every
+    sample itself (the compiled kernel): filling ~50 MB for 1024 designs costs as much
+    as a tenth of simulating them.
+    """
     n = p.n_designs
     nj = p.n_bodies - 1
     n_samples = p.n_steps // p.record_every + 1
 
     def nan(shape):
-        return np.full(shape, np.nan)
+        return np.full(shape, np.nan) if filled else np.empty(shape)
 
     return SimulationResult(
         configuration=p.rig.configuration,
@@ -411,12 +417,13 @@ def simulate(rig: Rig, chars: Characteristics, options: SimOptions) -> Simulatio
     if engine == "numba":
         from pedopt.sim import kernel
 
-        res = kernel.run(problem, allocate(problem))
+        res = kernel.run(problem, allocate(problem, filled=False))
     else:
         # A design whose numbers overflow is flagged DIVERGED by the finiteness checks (as
         # in the kernel); its floating-point warnings must not abort the batch (-W error).
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             res = _run_numpy(problem)
+    res.force_channel = rig.spec.force_channel
     return res
 
 

@@ -69,8 +69,15 @@ from pedopt.uncertainty.settings import (
     settings_from_dict,
     uncertainty_settings,
 )
-from pedopt.uncertainty.sobol import Region, choose_method, output_names, sobol_region, summary
-from pedopt.uncertainty.spread import identifiability, spread_rows, spread_table
+from pedopt.uncertainty.sobol import (
+    Region,
+    SobolBudget,
+    choose_method,
+    output_names,
+    sobol_region,
+    summary,
+)
+from pedopt.uncertainty.spread import Variables, identifiability, spread_rows, spread_table
 from pedopt.vocab import RESTRAINT_AT_LOCATION
 
 STAGES = (
@@ -389,14 +396,16 @@ class Analysis:
             self._sobol_outputs,
             output_names(self.configurations),
             self.names,
-            method=method,
-            n_base=s.sobol_n_base,
-            n_train=s.surrogate_n_train,
-            surrogate_n_base=s.surrogate_n_base,
-            n_bootstrap=s.sobol_bootstrap,
-            confidence=s.sobol_confidence,
+            SobolBudget(
+                method=method,
+                n_base=s.sobol_n_base,
+                n_train=s.surrogate_n_train,
+                surrogate_n_base=s.surrogate_n_base,
+                n_bootstrap=s.sobol_bootstrap,
+                confidence=s.sobol_confidence,
+                block_rows=s.block_rows,
+            ),
             simulations_per_design=per_design,
-            block_rows=s.block_rows,
             checkpoint=self.ckpt / f"sobol_{region_name}.npz",
             progress=self.progress,
         )
@@ -629,10 +638,7 @@ class Analysis:
     def identifiability_table(self, sobol: pd.DataFrame) -> pd.DataFrame:
         space = self.run.study.space
         return identifiability(
-            self.names,
-            [space.units(n) for n in self.names],
-            space.lower,
-            space.upper,
+            Variables(self.names, [space.units(n) for n in self.names], space.lower, space.upper),
             self.x_selected,
             sobol,
             self._X(self._near_pool()),
@@ -722,7 +728,7 @@ class Analysis:
         )
 
 
-def run_uncertainty(
+def run_uncertainty(  # noqa: PLR0913 - one keyword per option of `pedopt uncertainty`
     run_dir: str | os.PathLike,
     settings: UncertaintySettings | None = None,
     *,

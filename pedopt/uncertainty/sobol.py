@@ -155,20 +155,27 @@ def _indices_rows(
     return rows, idx.n_used, idx.n_dropped, "; ".join(notes)
 
 
+@dataclass(frozen=True)
+class SobolBudget:
+    """How one region's indices are estimated: the method and its sample counts."""
+
+    method: str
+    n_base: int
+    n_train: int
+    surrogate_n_base: int
+    n_bootstrap: int
+    confidence: float
+    block_rows: int
+
+
 def sobol_region(
     region: Region,
     evaluate: Callable[[np.ndarray], np.ndarray],
     outputs: list[str],
     names: list[str],
+    budget: SobolBudget,
     *,
-    method: str,
-    n_base: int,
-    n_train: int,
-    surrogate_n_base: int,
-    n_bootstrap: int,
-    confidence: float,
     simulations_per_design: int,
-    block_rows: int,
     checkpoint: Path,
     progress: Callable[[str], None],
 ) -> pd.DataFrame:
@@ -177,6 +184,9 @@ def sobol_region(
     ``evaluate(X)`` returns the outputs (n, len(outputs)) of designs X;
     ``simulations_per_design`` is how many simulations one such design costs (stated).
     """
+    method, n_base, n_train = budget.method, budget.n_base, budget.n_train
+    surrogate_n_base, block_rows = budget.surrogate_n_base, budget.block_rows
+    n_bootstrap, confidence = budget.n_bootstrap, budget.confidence
     t0 = time.perf_counter()
     d = len(names)
     label = f"Sobol {region.name} ({method})"
@@ -291,6 +301,7 @@ __all__ = [
     "choose_method",
     "evaluate_blocks",
     "output_names",
+    "SobolBudget",
     "sobol_region",
     "summary",
 ]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -125,11 +126,18 @@ def _unit(X: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     return (np.asarray(X, dtype=float) - lower) / (upper - lower)
 
 
+@dataclass(frozen=True)
+class Variables:
+    """The decision variables a table reports: names, units and bounds."""
+
+    names: Sequence[str]
+    units: Sequence[str]
+    lower: np.ndarray
+    upper: np.ndarray
+
+
 def identifiability(
-    names: Sequence[str],
-    units: Sequence[str],
-    lower: np.ndarray,
-    upper: np.ndarray,
+    variables: Variables,
     selected: np.ndarray,
     sobol: pd.DataFrame,
     near: np.ndarray,
@@ -141,7 +149,9 @@ def identifiability(
     truth: np.ndarray | None = None,
 ) -> pd.DataFrame:
     """The identifiability table (rows of :data:`IDENTIFIABILITY_COLUMNS`)."""
-    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    names, units = variables.names, variables.units
+    lower = np.asarray(variables.lower, dtype=float)
+    upper = np.asarray(variables.upper, dtype=float)
     nrms = [f"{c}_nrms" for c in configurations]
 
     def pivot(region: str, outputs: list[str], column: str) -> pd.DataFrame:
