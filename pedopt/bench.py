@@ -183,8 +183,21 @@ def paper_budget(n_designs: int = 6804, batch: int = 1024, engine: str = "auto")
     }
 
 
+def _validate_front(run_dir: Path) -> tuple[float, int]:
+    """Wall time of ``pedopt validate --design all`` (every front member, both speeds)."""
+    from pedopt.rundir import open_run
+    from pedopt.validate import validate
+
+    t0 = time.perf_counter()
+    result = validate(open_run(run_dir), "all")
+    return time.perf_counter() - t0, int(result.frame["eval"].nunique())
+
+
 def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> dict[str, Any]:
     """Wall time of a leg calibration split into DOE, NSGA-II and I/O, per --jobs value.
+
+    Each finished run is then validated over its whole front (test speed and
+    quasi-static); that wall time is recorded beside the calibration's.
 
     The evaluator's own records split the work further: time in the simulator and in
     the objectives (CFC filter, resampling, ratio), summed over its tasks.
@@ -209,6 +222,7 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
                 )
                 execute(run)
                 wall = time.perf_counter() - t0
+                validate_s, front = _validate_front(run.dir)
                 manifest = json.loads((run.dir / "manifest.json").read_text())
                 hit = next((h for h in run.history if h["best_f1"] <= 0.05), None)
                 t = manifest["timings_s"]
@@ -225,6 +239,8 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
                         "simulator_s": sum(c.get("simulator_s", 0.0) for c in calls),
                         "objectives_s": sum(c.get("objectives_s", 0.0) for c in calls),
                         "evaluations": manifest["evaluations"],
+                        "validate_front_s": validate_s,
+                        "front_size": front,
                         "best_f1": min(h["best_f1"] for h in run.history),
                         "f1_5pct_evaluations": hit["evaluations"] if hit else None,
                         "f1_5pct_s": (
@@ -251,6 +267,8 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
                 "simulator_s",
                 "objectives_s",
                 "evaluations",
+                "validate_front_s",
+                "front_size",
                 "best_f1",
             )
         }
@@ -394,6 +412,10 @@ def run_bench(
                 f"{m['io_s']:6.1f} {m['simulator_s']:6.1f} {m['objectives_s']:6.1f} "
                 f"{m['evaluations']:7.0f} {e5:>13} {s5:>9} {row['speedup_vs_jobs1']:8.2f}"
             )
+            print(
+                f"      validate over the front ({m['front_size']:.0f} designs): "
+                f"{m['validate_front_s']:.1f} s"
+            )
     record["machine"]["load_average_at_end"] = list(os.getloadavg())
     atomic_write_json(out, record)
     print(f"\nwritten: {out}")
@@ -494,6 +516,12 @@ def performance_section(rec: dict[str, Any]) -> str:
             f"{m['simulator_s']:.1f} s, objectives {m['objectives_s']:.1f} s, Kriging, pymoo "
             f"and bookkeeping {other:.1f} s | <= 40 s | {_met(m['wall_s'] <= 40)} |"
         )
+        if "validate_front_s" in m:
+            lines.append(
+                f"| `pedopt validate --design all` on that run ({m['front_size']:.0f} front "
+                f"members, test speed and 0.01 m/s, every configuration) | "
+                f"{m['validate_front_s']:.1f} s | < 60 s | {_met(m['validate_front_s'] < 60)} |"
+            )
         j2 = opt["jobs"].get("2")
         if j2:
             lines.append(

@@ -219,3 +219,24 @@ def test_readme_section_is_written_from_the_record(tmp_path):
     assert "old table" not in out and out.count("## Performance") == 1
     assert out.startswith("# x\n\n## Before\nkept\n\n## Performance\n")
     assert out.endswith("\n## After\nkept too\n")
+
+
+def test_readme_section_states_the_calibration_and_validation_targets():
+    median = {
+        "wall_s": 38.0,
+        "doe_s": 6.0,
+        "nsga2_s": 30.0,
+        "io_s": 2.0,
+        "simulator_s": 20.0,
+        "objectives_s": 5.0,
+        "evaluations": 3600.0,
+        "validate_front_s": 75.0,
+        "front_size": 40.0,
+    }
+    rec = _record() | {
+        "optimisation": {"profile": "default", "repeats": 1, "jobs": {"1": {"median": median}}}
+    }
+    text = bench.performance_section(rec)
+    assert "| <= 40 s | yes |" in text
+    assert "Kriging, pymoo and bookkeeping 11.0 s" in text
+    assert "(40 front members" in text and "| 75.0 s | < 60 s | **no** |" in text
