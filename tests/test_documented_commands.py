@@ -367,6 +367,41 @@ def refused(*fragments: str) -> Callable[[dict[str, Path], Result], None]:
     return check
 
 
+def _uncertainty_tables(run: Path) -> dict[str, pd.DataFrame]:
+    from pedopt.uncertainty import files
+
+    folder = run / files.FOLDER
+    missing = [n for n in files.OUTPUTS if not (folder / n).is_file()]
+    assert not missing, missing
+    return {n: pd.read_csv(folder / n) for n in files.TABLES}
+
+
+def check_uncertainty(p: dict[str, Path], r: Result) -> None:
+    tables = _uncertainty_tables(p["quick"])
+    config = json.loads((p["quick"] / "uncertainty" / "config.json").read_text())["settings"]
+    assert (config["seeds"], config["seed"], config["delta_f1"]) == (2, 3, 0.01)
+    assert (config["corridor_scatter"], config["risk_spread"]) == ("none", "se")
+    seeds = tables["seeds.csv"]
+    assert len(seeds) == 2 and 11 in set(seeds["seed"])
+    ident = tables["identifiability.csv"]
+    assert ident["truth_unit"].notna().all()  # --truth: the selected design itself
+    assert "leg injury moments" in r.out and "corridors -," in r.out
+    assert (p["quick"] / "report.html").read_text().count("Uncertainty of the injury") == 1
+
+
+def check_uncertainty_resumed(p: dict[str, Path], r: Result) -> None:
+    assert "wrote " in r.out
+    assert len(_uncertainty_tables(p["quick"])["seeds.csv"]) == 2  # its own settings kept
+
+
+def check_uncertainty_reuse(p: dict[str, Path], r: Result) -> None:
+    tables = _uncertainty_tables(p["tiny"])
+    assert 8 in set(tables["seeds.csv"]["seed"])  # the --reuse run, not calibrated again
+    sobol = tables["sobol.csv"]
+    assert set(sobol["method"]) == {"surrogate"} and sobol["q2"].notna().all()
+    assert len(tables["corridor_scatter.csv"]) > 0
+
+
 TINY = "--config {tiny_toml} --profile quick"
 CASES: dict[str, Case] = {
     # -- inspection
@@ -557,11 +592,25 @@ CASES: dict[str, Case] = {
         usage_error("injury", "argument --travel-factor: nan: expected a number > 0"),
         status=2,
     ),
+    # -- uncertainty: after the runs it reads (it adds uncertainty/ to them)
+    "uncertainty": Case(
+        "uncertainty {quick} --profile quick --seeds 2 --delta-f1 0.01 --seed 3 "
+        "--corridor-scatter none --risk-spread se --jobs 2 --truth {quick}/selected.json",
+        check_uncertainty,
+    ),
+    "uncertainty --resume": Case("uncertainty {quick} --resume", check_uncertainty_resumed),
+    "uncertainty --reuse": Case(
+        "uncertainty {tiny} --profile quick --seeds 2 --reuse {seed8} --corridor-scatter "
+        "sampled --corridor-samples 1 --sobol-method surrogate --sobol-n-base 64 "
+        "--scheduler local:2",
+        check_uncertainty_reuse,
+    ),
 }
 SHARED = (
     "corridors import",
     "optimise quick",
     "optimise tiny",
+    "optimise --seed",
     "optimise interrupted",
     "optimise --study",
 )

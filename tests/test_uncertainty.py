@@ -566,7 +566,7 @@ def test_an_interrupted_analysis_resumes_to_the_same_tables(cli_quick, quick_leg
     triggers = [
         "near-optimal walk: step 10/",
         "Sobol neighbourhood (simulator): 256/",
-        "seed 8: gen   2",
+        "seed 8: NSGA-II generation 2 of",
     ]
     fired: list[str] = []
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from typing import Any
 
 
 def scheduler_argument(text: str) -> str:
@@ -103,6 +105,12 @@ def register(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=run)
 
 
+def _span(rows: Any, source: str, low: str, high: str) -> str:
+    """``a-b`` of one source's row, ``-`` when the source has no designs (``none``)."""
+    lo, hi = float(rows.loc[source, low]), float(rows.loc[source, high])
+    return f"{lo:.0f}-{hi:.0f}" if math.isfinite(lo) and math.isfinite(hi) else "-"
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import time
@@ -161,13 +169,11 @@ def run(args: argparse.Namespace) -> int:
         comb = rows.loc["combined"]
         print(
             f"  {name:20s} {interval_text(comb['selected_Nm'], comb['q05_Nm'], comb['q95_Nm'])}"
-            f"  [combined; near-optimal "
-            f"{rows.loc['near_optimal', 'q05_Nm']:.0f}-{rows.loc['near_optimal', 'q95_Nm']:.0f}, "
-            f"seeds {rows.loc['seeds', 'min_Nm']:.0f}-{rows.loc['seeds', 'max_Nm']:.0f}, "
-            f"corridors {rows.loc['corridor_scatter', 'min_Nm']:.0f}-"
-            f"{rows.loc['corridor_scatter', 'max_Nm']:.0f}, "
-            f"risk target {rows.loc['risk_target', 'q05_Nm']:.0f}-"
-            f"{rows.loc['risk_target', 'q95_Nm']:.0f}; paper {comb['paper_Nm']:.0f}]"
+            f"  [combined; near-optimal {_span(rows, 'near_optimal', 'q05_Nm', 'q95_Nm')}, "
+            f"seeds {_span(rows, 'seeds', 'min_Nm', 'max_Nm')}, "
+            f"corridors {_span(rows, 'corridor_scatter', 'min_Nm', 'max_Nm')}, "
+            f"risk target {_span(rows, 'risk_target', 'q05_Nm', 'q95_Nm')}; "
+            f"paper {comb['paper_Nm']:.0f}]"
         )
     ident = result.identifiability
     yes = ident["identified"] == "yes"

@@ -22,6 +22,7 @@ from pedopt.config import load_toml
 from pedopt.corridors import Corridor, synthetic_corridor, write_corridor
 from pedopt.errors import UserError
 from pedopt.optimise.driver import execute, start_run
+from pedopt.optimise.progress import Status, plain_line
 from pedopt.optimise.settings import OptimiseSettings
 from pedopt.rundir import (
     CONFIG,
@@ -41,7 +42,11 @@ _CORRIDOR_KEYS = ("corridor_dir", "corridor_digest", "corridors.")
 
 
 class Prefixed:
-    """A progress callable that puts ``prefix`` before every message of ``progress``."""
+    """A calibration's progress (the driver's ``update``/``close``) as the analysis's lines.
+
+    Each driver status becomes one message of ``progress`` with ``prefix`` before it,
+    so the analysis's own rate limit applies to the calibrations it runs.
+    """
 
     def __init__(self, progress: Callable[[str], None], prefix: str) -> None:
         self.progress = progress
@@ -49,6 +54,12 @@ class Prefixed:
 
     def __call__(self, message: str) -> None:
         self.progress(f"{self.prefix}{message}")
+
+    def update(self, status: Status) -> None:
+        self(plain_line(status).removeprefix("pedopt: "))
+
+    def close(self) -> None:
+        """Nothing to end: the analysis writes whole lines."""
 
 
 def _differences(main: dict[str, Any], other: dict[str, Any], corridors: bool) -> list[str]:
@@ -106,7 +117,7 @@ def calibrate(
     corridors_changed: bool,
     jobs: int,
     scheduler: str | None,
-    progress: Callable[[str], None],
+    progress: Prefixed,
 ) -> Path:
     """Make, resume or keep the calibration in ``run_dir``; return its directory.
 
@@ -137,7 +148,7 @@ def calibrate(
         resume=resume,
         jobs=jobs,
         scheduler=scheduler,
-        progress=progress,  # type: ignore[arg-type]  # any callable taking a message
+        progress=progress,  # type: ignore[arg-type]  # Prefixed has the update and close it uses
     )
     execute(new)
     return new.dir
