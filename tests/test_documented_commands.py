@@ -385,7 +385,9 @@ def check_uncertainty(p: dict[str, Path], r: Result) -> None:
     assert len(seeds) == 2 and 11 in set(seeds["seed"])
     ident = tables["identifiability.csv"]
     assert ident["truth_unit"].notna().all()  # --truth: the selected design itself
-    assert "leg injury moments" in r.out and "corridors -," in r.out
+    assert "leg injury moments" in r.out
+    # --corridor-scatter none: the nominal corridors only, the selected design's own moment
+    assert len(re.findall(r"corridors (\d+)-\1,", r.out)) == 3, r.out
     assert (p["quick"] / "report.html").read_text().count("Uncertainty of the injury") == 1
 
 

@@ -56,3 +56,15 @@ def add_run_sources(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--study", default=None, help="study file (default: the one the run's config.toml names)"
     )
+
+
+def scheduler_argument(text: str) -> str:
+    """argparse type for ``--scheduler``: parsed early so a typo fails before any work."""
+    from pedopt.parallel import import_distributed, parse_scheduler
+
+    try:
+        parse_scheduler(text)
+        import_distributed("--scheduler")
+    except (ValueError, ImportError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+    return text.strip()

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pedopt.cli import add_study_arguments, study_target
-from pedopt.cli.common import announce_compile, positive_int, shown
+from pedopt.cli.common import announce_compile, positive_int, scheduler_argument, shown
 from pedopt.errors import RunInterrupted, UserError
 
 if TYPE_CHECKING:
@@ -30,18 +30,6 @@ prints the exact --resume command that carries it on from its last checkpoint.
 """
 
 DISK_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
-
-
-def scheduler_argument(text: str) -> str:
-    """argparse type for ``--scheduler``: parsed early so a typo fails before any work."""
-    from pedopt.parallel import import_distributed, parse_scheduler
-
-    try:
-        parse_scheduler(text)
-        import_distributed("--scheduler")
-    except (ValueError, ImportError) as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
-    return text.strip()
 
 
 def _seconds(text: str) -> float:

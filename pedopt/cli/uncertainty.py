@@ -7,12 +7,7 @@ import math
 import sys
 from typing import Any
 
-
-def scheduler_argument(text: str) -> str:
-    """argparse type for ``--scheduler``: parsed early so a typo fails before any work."""
-    from pedopt.parallel import scheduler_argument as parse
-
-    return parse(text)
+from pedopt.cli.common import scheduler_argument
 
 
 def register(p: argparse.ArgumentParser) -> None:

@@ -211,6 +211,14 @@ class Analysis:
             "truth": None if self.truth is None else [float(v) for v in self.truth],
         }
 
+    def _adopt_stored_inputs(self, stored: dict[str, Any]) -> None:
+        """A resume without --truth or --reuse keeps the ones the analysis was made with."""
+        if self.truth is None and stored.get("truth") is not None:
+            self.truth = np.asarray(stored["truth"], dtype=float)
+        if not self.reuse and stored.get("reuse"):
+            self.reuse = [Path(p) for p in stored["reuse"]]
+            self.reused_seeds = [check_reusable(self.run, p) for p in self.reuse]
+
     def open(self, resume: bool) -> None:
         """Create the folder, or check it against this analysis and load its state."""
         path = self.folder / files.CONFIG
@@ -222,6 +230,8 @@ class Analysis:
                     "(or re-render) it, or remove the folder to start again"
                 )
             stored = json.loads(path.read_text())
+            self._adopt_stored_inputs(stored)
+            config = self.config()
             changes = config_differences(stored, json.loads(json.dumps(config)))
             if changes:
                 raise UserError(
