@@ -41,9 +41,17 @@ def bench_cases(configuration: str, every: bool) -> list[tuple[str, str]]:
         return [(configuration.split("_", 1)[0], configuration)]
     cases = [(name.split("_", 1)[0], name) for name in SHIPPED]
     for path in sorted((repo_root() / "examples").glob("*/study.toml")):
-        study = load_study(path)
+        study = _bench_study(str(path))
         cases += [(str(path), name) for name in study.configurations]
     return cases
+
+
+def _bench_study(ref: str) -> Any:
+    """A shipped segment, or an example study with the corridors it ships beside it."""
+    own = Path(ref).parent / "corridors"
+    if ref in ("leg", "thigh") or not own.is_dir():
+        return load_study(ref)
+    return load_study(ref, corridor_dir=own)
 
 
 def _designs(space: Any, n: int, seed: int) -> np.ndarray:
@@ -95,7 +103,7 @@ def simulator_throughput(
     shipped segment or a study file (default: the configuration's segment).
     """
     study_ref = study or configuration.split("_", 1)[0]
-    s = load_study(study_ref)
+    s = _bench_study(study_ref)
     rig = s.rigs[configuration]
     options = s.sim_options(configuration, dt=dt, engine=engine)
     previous = previous and engine != "numpy"

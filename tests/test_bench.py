@@ -240,3 +240,12 @@ def test_readme_section_states_the_calibration_and_validation_targets():
     assert "| <= 40 s | yes |" in text
     assert "Kriging, pymoo and bookkeeping 11.0 s" in text
     assert "(40 front members" in text and "| 75.0 s | < 60 s | **no** |" in text
+
+
+def test_every_benched_study_loads_with_its_own_corridors():
+    # `make bench` once stopped at the examples: their corridors live beside the study
+    cases = bench.bench_cases("leg_mid_span", every=True)
+    studies = {study for study, _ in cases}
+    assert len(cases) >= 7 and any(s.endswith("study.toml") for s in studies)
+    for study, configuration in cases:
+        assert configuration in bench._bench_study(study).rigs
