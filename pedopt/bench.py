@@ -31,7 +31,7 @@ SHIPPED = (
     "thigh_distal_third",
     "thigh_mid_span",
 )
-PREVIOUS_KERNEL = "pedopt.sim.kernel_v1 (the compiled engine before issue 14, frozen)"
+PREVIOUS_KERNEL = "`pedopt.sim.kernel_v1` (the compiled engine before issue 14, frozen)"
 
 
 def bench_cases(configuration: str, every: bool) -> list[tuple[str, str]]:
@@ -442,8 +442,11 @@ def _load(rec: dict[str, Any]) -> str:
     return f"{start:.1f} at the start and {end:.1f} at the end"
 
 
-def _met(ok: bool) -> str:
-    return "yes" if ok else "**no**"
+def _met(value: float, target: float, *, at_least: bool = False) -> str:
+    """``yes``, or ``**no**`` with how far the figure is from its target."""
+    if (value >= target) if at_least else (value <= target):
+        return "yes"
+    return f"**no**: {value / target:.2f}x the target"
 
 
 def _row(r: dict[str, Any], batch: int) -> dict[str, Any]:
@@ -459,11 +462,11 @@ def performance_section(rec: dict[str, Any]) -> str:
         README_SECTION,
         "",
         "Written by `pedopt bench --readme` from `benchmarks/results.json`, which `make bench`",
-        f"wrote on {rec['started']} ({rec['machine']['cpus']} cores, shared; load average "
+        f"wrote on {rec['started']} ({rec['machine']['cpus']} cores, shared; load average",
         f"{_load(rec)}). Simulator figures are medians of {sims[0]['repeats']} interleaved",
         "repeats, each simulation at the step shown to the corridor's end plus 2 mm. The",
-        f"previous kernel ({PREVIOUS_KERNEL}) ran each batch right after the current one,",
-        "so every ratio comes from the same run.",
+        f"previous kernel, {PREVIOUS_KERNEL},",
+        "ran each batch right after the current one, so every ratio comes from the same run.",
         "",
         "**Simulator, design-simulations per second (numba engine, both cores):**",
         "",
@@ -471,7 +474,7 @@ def performance_section(rec: dict[str, Any]) -> str:
         + " | ".join(f"batch {b}" if b == batches[0] else str(b) for b in batches)
         + f" | previous kernel at {top} | speed-up at {top} | speed-up at 1 | "
         "largest difference |",
-        "|---|" + "---|" * (len(batches) + 7),
+        "|---|" + "---|" * (len(batches) + 6),
     ]
     for r in sims:
         name = (
@@ -504,31 +507,35 @@ def performance_section(rec: dict[str, Any]) -> str:
         "|---|---|---|---|",
         f"| leg mid span, batch {top} | {_row(mid, top)['designs_per_s']:.0f} /s "
         f"({_row(mid, top)['speedup_vs_previous']:.2f}x the previous kernel) | >= 3000 /s | "
-        f"{_met(_row(mid, top)['designs_per_s'] >= 3000)} |",
+        f"{_met(_row(mid, top)['designs_per_s'], 3000, at_least=True)} |",
         f"| one design alone (leg mid span, `simulate` of 1 design) | "
         f"{one['median_s'] * 1e3:.2f} ms ({one['speedup_vs_previous']:.2f}x) | <= 1.5 ms | "
-        f"{_met(one['median_s'] <= 1.5e-3)} |",
+        f"{_met(one['median_s'], 1.5e-3)} |",
         f"| the paper's leg budget, {pb['designs']} designs x {pb['configurations']} "
         f"configurations ({pb['simulations']} simulations, batches of {pb['batch']}) | "
-        f"{pb['wall_s']:.1f} s ({pb['simulations_per_s']:.0f} /s) | <= 10 s | "
-        f"{_met(pb['wall_s'] <= 10)} |",
+        f"{pb['wall_s']:.1f} s ({pb['simulations_per_s']:.0f} /s; MADYMO at the paper's 9 s "
+        f"each: {pb['simulations'] * 9 / 3600:.0f} h) | <= 10 s | "
+        f"{_met(pb['wall_s'], 10)} |",
     ]
     opt = rec.get("optimisation")
     if opt:
         m = opt["jobs"]["1"]["median"]
         other = m["doe_s"] + m["nsga2_s"] - m["simulator_s"] - m["objectives_s"]
+        outputs = m["wall_s"] - m["doe_s"] - m["nsga2_s"] - m["io_s"]
         lines.append(
-            f"| default `make optimise-leg` ({m['evaluations']:.0f} evaluations, median of "
-            f"{opt['repeats']}, compile cached) | {m['wall_s']:.1f} s: DOE {m['doe_s']:.1f} s, "
-            f"NSGA-II {m['nsga2_s']:.1f} s, I/O {m['io_s']:.1f} s; of DOE + NSGA-II, simulator "
-            f"{m['simulator_s']:.1f} s, objectives {m['objectives_s']:.1f} s, Kriging, pymoo "
-            f"and bookkeeping {other:.1f} s | <= 40 s | {_met(m['wall_s'] <= 40)} |"
+            f"| the default leg calibration ({m['evaluations']:.0f} evaluations, median of "
+            f"{opt['repeats']}, compile cached; `make optimise-leg` adds injury moments and "
+            f"the report) | {m['wall_s']:.1f} s: DOE {m['doe_s']:.1f} s, NSGA-II "
+            f"{m['nsga2_s']:.1f} s, checkpoints {m['io_s']:.1f} s, set-up, final tables and plots "
+            f"{outputs:.1f} s; of DOE + NSGA-II, simulator {m['simulator_s']:.1f} s, "
+            f"objectives {m['objectives_s']:.1f} s, Kriging, pymoo and bookkeeping "
+            f"{other:.1f} s | <= 40 s | {_met(m['wall_s'], 40)} |"
         )
         if "validate_front_s" in m:
             lines.append(
                 f"| `pedopt validate --design all` on that run ({m['front_size']:.0f} front "
                 f"members, test speed and 0.01 m/s, every configuration) | "
-                f"{m['validate_front_s']:.1f} s | < 60 s | {_met(m['validate_front_s'] < 60)} |"
+                f"{m['validate_front_s']:.1f} s | < 60 s | {_met(m['validate_front_s'], 60)} |"
             )
         j2 = opt["jobs"].get("2")
         if j2:
@@ -541,15 +548,15 @@ def performance_section(rec: dict[str, Any]) -> str:
         rates = ", ".join(f"{row['designs_per_s']:.1f}" for row in ref["results"])
         lines += [
             "",
-            f"The numpy reference engine (vectorised over the batch; one run, not a median) "
-            f"reaches {rates} designs/s at batches {', '.join(map(str, batches))} on leg mid "
+            "The numpy reference engine (vectorised over the batch; one run, not a median)",
+            f"reaches {rates} designs/s at batches {', '.join(map(str, batches))} on leg mid",
             "span.",
         ]
     prof = rec.get("profile_generation")
     if prof:
         lines += [
             "",
-            "**Profile of one generation** (120 leg designs x 3 configurations, cProfile of "
+            "**Profile of one generation** (120 leg designs x 3 configurations, cProfile of",
             "the evaluation, largest cumulative times):",
             "",
             "| function | calls | cumulative s | share |",

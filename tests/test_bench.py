@@ -206,12 +206,13 @@ def _record() -> dict:
 def test_readme_section_is_written_from_the_record(tmp_path):
     text = bench.performance_section(_record())
     assert text.startswith("## Performance\n")
-    assert "load average 1.2 at the start and 1.5 at the end" in text
+    assert "load average\n1.2 at the start and 1.5 at the end" in text
     assert "| leg_mid_span | 4 | 2800 | 500 | 3100 | 1033 | 3.00x | 3.00x | 0e+00 |" in text
     assert "tibia (example)" in text
     # targets: 3100 /s meets 3000 /s; 2.0 ms alone misses 1.5 ms; 12.5 s misses 10 s
     assert "| >= 3000 /s | yes |" in text
-    assert "| <= 1.5 ms | **no** |" in text and "| <= 10 s | **no** |" in text
+    assert "| <= 1.5 ms | **no**: 1.33x the target |" in text
+    assert "| <= 10 s | **no**: 1.25x the target |" in text
     readme = tmp_path / "README.md"
     readme.write_text("# x\n\n## Before\nkept\n\n## Performance\nold table\n\n## After\nkept too\n")
     bench.write_readme_section(readme, _record())
@@ -239,7 +240,8 @@ def test_readme_section_states_the_calibration_and_validation_targets():
     text = bench.performance_section(rec)
     assert "| <= 40 s | yes |" in text
     assert "Kriging, pymoo and bookkeeping 11.0 s" in text
-    assert "(40 front members" in text and "| 75.0 s | < 60 s | **no** |" in text
+    assert "(40 front members" in text and "| 75.0 s | < 60 s | **no**: 1.25x the target |" in text
+    assert "set-up, final tables and plots 0.0 s" in text
 
 
 def test_every_benched_study_loads_with_its_own_corridors():
