@@ -707,3 +707,12 @@ def test_synthetic_thigh_truth_inside_the_near_optimal_intervals(tmp_path):
     # near-optimal range and the selected design within the spread threshold of it
     assert yes["truth_in_near_range"].astype(bool).all(), yes
     assert (yes["selected_error"] <= settings.spread_threshold).all(), yes
+
+
+def test_a_segment_without_a_stated_risk_scatter_is_refused_before_any_work():
+    from pedopt.uncertainty.settings import check_segment
+
+    check_segment("leg")
+    check_segment("thigh")
+    with pytest.raises(UserError, match="segment 'femur' has no stated failure-moment scatter"):
+        check_segment("femur")

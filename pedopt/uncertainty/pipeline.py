@@ -65,6 +65,7 @@ from pedopt.uncertainty.settings import (
     CORRIDOR_SCATTER_SOURCE,
     RISK_TARGET_SOURCE,
     UncertaintySettings,
+    check_segment,
     risk_target_sd,
     settings_from_dict,
     uncertainty_settings,
@@ -760,6 +761,7 @@ def run_uncertainty(  # noqa: PLR0913 - one keyword per option of `pedopt uncert
     stage's checkpoint is written.
     """
     run = open_run(run_dir, corridor_dir=corridor_dir)
+    check_segment(run.segment)
     run.require_selected()
     if settings is None:
         settings = uncertainty_settings(profile, run.settings.seed)

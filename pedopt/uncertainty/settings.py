@@ -13,6 +13,8 @@ import numbers
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from pedopt.errors import UserError
+
 SCATTER_MODES = ("edges", "sampled", "none")
 RISK_SPREADS = ("sd", "se")
 SOBOL_METHODS = ("auto", "simulator", "surrogate")
@@ -193,13 +195,18 @@ def settings_from_dict(table: dict[str, Any]) -> UncertaintySettings:
     return check_settings(UncertaintySettings(**{k: v for k, v in table.items() if k in known}))
 
 
+def check_segment(segment: str) -> None:
+    """Refuse, before any work, a segment whose risk-target spread nothing here states."""
+    if segment not in FAILURE_MOMENT_SCATTER:
+        raise UserError(
+            f"segment {segment!r} has no stated failure-moment scatter (the risk-target "
+            f"source); expected a calibration of {' or '.join(FAILURE_MOMENT_SCATTER)}"
+        )
+
+
 def risk_target_sd(segment: str, median_Nm: float, spread: str) -> float:
     """SD (Nm) of a 50%-risk target of ``median_Nm`` under the stated assumption."""
-    if segment not in FAILURE_MOMENT_SCATTER:
-        raise ValueError(
-            f"segment {segment!r} has no stated failure-moment scatter; expected one of "
-            f"{', '.join(FAILURE_MOMENT_SCATTER)}"
-        )
+    check_segment(segment)
     sd, mean, n = FAILURE_MOMENT_SCATTER[segment]
     cv = sd / mean
     return median_Nm * cv / (math.sqrt(n) if spread == "se" else 1.0)
@@ -207,6 +214,7 @@ def risk_target_sd(segment: str, median_Nm: float, spread: str) -> float:
 
 __all__ = [
     "CORRIDOR_SCATTER_SOURCE",
+    "check_segment",
     "FAILURE_MOMENT_SCATTER",
     "PROFILES",
     "RISK_TARGET_SOURCE",
