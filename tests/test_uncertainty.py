@@ -716,3 +716,38 @@ def test_a_segment_without_a_stated_risk_scatter_is_refused_before_any_work():
     check_segment("thigh")
     with pytest.raises(UserError, match="segment 'femur' has no stated failure-moment scatter"):
         check_segment("femur")
+
+
+@pytest.mark.parametrize("where", ["stage 4/8", "seed 2/3"])
+def test_ctrl_c_ends_in_one_line_with_the_resume_command(quick_leg, tmp_path, where):
+    """A real SIGINT, in a stage of the analysis and inside a seed calibration."""
+    import signal
+
+    run_dir = _copy_run(quick_leg, tmp_path / "leg")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pedopt", "uncertainty", str(run_dir), "--profile", "quick"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        # a shell's background job ignores SIGINT; the test wants the terminal's default
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if where in line:
+            time.sleep(0.5)
+            proc.send_signal(signal.SIGINT)
+            break
+    err = "".join(lines) + proc.stderr.read()
+    assert proc.wait(timeout=120) == 130, err
+    last = err.strip().splitlines()[-1]
+    assert last == (
+        "pedopt: interrupted; the analysis's checkpoints are safe; resume with: "
+        f"pedopt uncertainty {run_dir} --resume"
+    ) or (
+        last.startswith("pedopt: interrupted after ")
+        and last.endswith(f"resume with: pedopt uncertainty {run_dir} --resume")
+    ), err
+    assert "Traceback" not in err

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import shlex
 import sys
 from typing import Any
 
 from pedopt.cli.common import scheduler_argument
+from pedopt.errors import RunInterrupted
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -100,6 +102,18 @@ def register(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=run)
 
 
+def _resume_command(args: argparse.Namespace) -> str:
+    """The command that continues this analysis (its settings are stored with it)."""
+    words = ["pedopt", "uncertainty", str(args.run_dir), "--resume"]
+    if args.corridors is not None:
+        words += ["--corridors", str(args.corridors)]
+    if args.scheduler is not None:
+        words += ["--scheduler", args.scheduler]
+    elif args.jobs != 1:
+        words += ["--jobs", str(args.jobs)]
+    return shlex.join(words)
+
+
 def _span(rows: Any, source: str, low: str, high: str) -> str:
     """``a-b`` of one source's row, ``-`` when the source has no designs (``none``)."""
     lo, hi = float(rows.loc[source, low]), float(rows.loc[source, high])
@@ -146,17 +160,25 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     t0 = time.perf_counter()
-    result = run_uncertainty(
-        args.run_dir,
-        settings,
-        jobs=args.jobs,
-        scheduler=args.scheduler,
-        reuse=args.reuse,
-        resume=args.resume,
-        truth=args.truth,
-        corridor_dir=args.corridors,
-        progress=Progress(),
-    )
+    command = _resume_command(args)
+    try:
+        result = run_uncertainty(
+            args.run_dir,
+            settings,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
+            reuse=args.reuse,
+            resume=args.resume,
+            truth=args.truth,
+            corridor_dir=args.corridors,
+            progress=Progress(),
+        )
+    except (RunInterrupted, KeyboardInterrupt) as exc:
+        inner = f"{exc}; " if isinstance(exc, RunInterrupted) else ""
+        raise RunInterrupted(
+            f"{inner}interrupted; the analysis's checkpoints are safe; resume with: {command}",
+            command,
+        ) from None
     spread = result.injury_spread
     print(f"{run_.segment} injury moments (restraint moment at 50% risk), selected design:")
     for name in run_.study.configurations:

@@ -151,6 +151,10 @@ def calibrate(
         progress=progress,  # type: ignore[arg-type]  # Prefixed has the update and close it uses
     )
     execute(new)
+    if new.interrupts.requested:
+        # Ctrl-C after the calibration's last checkpoint: the driver finished it (complete,
+        # kept on resume); the analysis stops here rather than drop the request
+        raise KeyboardInterrupt
     return new.dir
 
 
