@@ -35,6 +35,7 @@ as a ``RatingUnavailableWarning``; callers need only write the (empty) columns.
 from __future__ import annotations
 
 import functools
+import importlib
 import math
 import warnings
 from collections.abc import Sequence
@@ -105,6 +106,29 @@ NOT_RATED = Rating(NAN, NAN, NAN, NAN, NAN, "")
 _missing_reported = False
 
 
+def _cache_dtw_kernels() -> None:
+    """Give dtwalign's compiled functions numba's on-disk cache, as pedopt's kernel has.
+
+    dtwalign jit-compiles without ``cache=True``, so every process that rated a curve
+    first spent about 8 s compiling them (most of a default run's final outputs). A cache
+    only skips that compile: a changed dtwalign or numba recompiles, as numba's own index
+    checks. Where the cache cannot be written, numba falls back to compiling.
+    """
+    from numba.core.caching import NullCache
+    from numba.core.registry import CPUDispatcher
+
+    for name in ("backtrack", "cost", "window"):
+        try:
+            module = importlib.import_module(f"dtwalign.{name}")
+        except ImportError:
+            continue
+        for obj in vars(module).values():
+            if isinstance(obj, CPUDispatcher) and isinstance(
+                getattr(obj, "_cache", None), NullCache
+            ):
+                obj.enable_caching()
+
+
 @functools.cache
 def _iso_class() -> Any:
     """The package's ISO18571 class, or None if it cannot be imported (imported lazily:
@@ -113,6 +137,7 @@ def _iso_class() -> Any:
         from objective_rating_metrics.rating import ISO18571
     except ImportError:
         return None
+    _cache_dtw_kernels()
     return ISO18571
 
 

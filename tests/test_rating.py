@@ -248,3 +248,20 @@ def test_bad_input_errors_name_the_problem(args, kwargs, match):
 def test_rate_many_bad_shapes(Y, match):
     with pytest.raises(ValueError, match=match):
         pr.rate_many(X, REF, X, Y)
+
+
+def test_dtw_kernels_use_numbas_disk_cache(package):
+    # dtwalign compiles without cache=True: ~8 s in every process that rates, uncached
+    from dtwalign import backtrack, cost, window
+    from numba.core.caching import NullCache
+    from numba.core.registry import CPUDispatcher
+
+    pr._iso_class()
+    kernels = [
+        obj
+        for module in (backtrack, cost, window)
+        for obj in vars(module).values()
+        if isinstance(obj, CPUDispatcher)
+    ]
+    assert len(kernels) >= 3
+    assert not any(isinstance(k._cache, NullCache) for k in kernels)
