@@ -10,24 +10,29 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from simcases import (
+    BOTTOMING,
     REPO,
     four_point_rig_dict,
     load,
     pivot_pad_rig_dict,
     random_designs,
     shipped,
+    shipped_model_dict,
     shipped_rig,
+    shipped_rig_dict,
     uniform_model_dict,
+    write,
 )
 
-from pedopt.model import Characteristics
+from pedopt.model import Characteristics, ParameterSpace, load_segment
 from pedopt.sim.numpy_engine import evaluate
-from pedopt.sim.rig import Rig
+from pedopt.sim.rig import Rig, build_rig, load_rig_spec
 from pedopt.sim.simulate import prepare, simulate
 from pedopt.sim.types import (
     DIVERGED,
@@ -628,10 +633,13 @@ def test_specimen_at_rest_carries_its_weight(which, tmp_path_factory, other_rigs
 # --- 7. the specimen stays under the ram at every speed ---------------------------
 
 SPEEDS = (0.01, 0.1, 1.5, 5.0)
-CHORD_SHORTENING = (
-    "the Table 4 thigh's compliant proximal restraint (0.278 rad at 79.9 Nm) bends the "
-    "proximal half so far at quasi-static speed that its chord shortens by ~3 mm: the "
-    "roller rolls in by that much (geometry, not sliding; see README, 'Supports')"
+BOWED_THIGH = (
+    "the thigh's bone line is bowed in the bending plane (joint frames turned 8.1-12.2 deg "
+    "for the femoral curvature, the hip centre off the shaft), so a restraint's rotation "
+    "moves the proximal axle along its plate at first order; the Table 4 thigh's compliant "
+    "proximal restraint turns 0.25-0.28 rad at quasi-static speed and the proximal arm grows "
+    "by ~3 mm (geometry of the rollers, which the paper's arms follow dynamically; see "
+    "README, 'Supports')"
 )
 
 
@@ -640,7 +648,7 @@ def arm_cases():
         for speed in SPEEDS:
             marks = ()
             if segment == "thigh" and speed <= 0.1:
-                marks = pytest.mark.xfail(strict=True, reason=CHORD_SHORTENING)
+                marks = pytest.mark.xfail(strict=True, reason=BOWED_THIGH)
             yield pytest.param(
                 segment, location, speed, marks=marks, id=f"{segment}_{location}-{speed}"
             )
@@ -668,6 +676,49 @@ def test_moment_arms_stay_within_2_mm(segment, location, speed):
     arm = res.arm[0][keep]
     drift = np.abs(arm - arm[0]).max(axis=0)
     assert np.all(drift < 0.002), drift
+
+
+def straightened_thigh(tmp: Path) -> tuple:
+    """The shipped thigh with its joints moved onto the hip-knee line: no bow."""
+    data = shipped_model_dict("thigh")
+    a = np.array(data["landmarks"]["proximal_centre_mm"], dtype=float)
+    b = np.array(data["landmarks"]["distal_centre_mm"], dtype=float)
+    axis = (b - a) / np.linalg.norm(b - a)
+    for joint in data["joints"]:
+        p = np.array(joint["position_mm"], dtype=float)
+        joint["position_mm"] = (a + ((p - a) @ axis) * axis).tolist()
+    model = load_segment("thigh", write(tmp, "model", data))
+    spec = load_rig_spec(write(tmp, "rig", shipped_rig_dict("thigh")))
+    return model, ParameterSpace(model, BOTTOMING["thigh"]), spec
+
+
+@pytest.mark.parametrize("location", ["distal_third", "mid_span"])
+def test_thigh_arm_drift_is_the_geometry_of_the_bowed_femur(location, tmp_path):
+    """Why the thigh misses 2 mm: the bow moves the proximal axle out, a straight bone in.
+
+    On rollers the arms follow the specimen's geometry (the paper measured them
+    dynamically for that reason). A straight specimen's chord can only shorten, so both
+    arms shrink; the bowed thigh's proximal arm grows instead, at first order in the
+    proximal restraint's rotation. Either way no slip is involved: the ram keeps its
+    fraction of the span (test_ram_keeps_its_place_on_the_span).
+    """
+    end = corridor_end(f"thigh_{location}")
+    options = SimOptions(travel=end + 0.002, ram_speed=0.01, output_interval=0.015, engine="numba")
+
+    def drift(model_space_spec) -> np.ndarray:
+        model, space, spec = model_space_spec
+        rig = build_rig(model, spec, configuration=f"thigh_{location}", location=location)
+        res = simulate(rig, space.decode(space.table4()), options)
+        d = res.deflection[0]
+        arm = res.arm[0][np.isfinite(d) & (d <= end + 1e-12)]
+        return (arm[-1] - arm[0]) * 1e3  # mm
+
+    model, space = shipped("thigh")
+    bowed = drift((model, space, load_rig_spec("ivarsson_thigh")))
+    straight = drift(straightened_thigh(tmp_path))
+    assert bowed[0] > 2.0, bowed  # the proximal axle rolls out, away from the ram
+    assert np.all(straight < 0.0), straight  # chord shortening: both axles roll in
+    assert abs(bowed[1]) < 1.0, bowed  # the distal half is nearly straight
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
