@@ -347,6 +347,39 @@ def test_ctrl_c_during_a_checkpoint_write_waits_for_the_write(
     pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
 
 
+@pytest.mark.parametrize("where", ["final outputs", "injury table"])
+def test_ctrl_c_after_the_search_ends_with_the_report_command(
+    where, tmp_path, reference_run, monkeypatch, capsys
+):
+    """A Ctrl-C in the final tables or the injury table is not dropped: the run is complete."""
+    from pedopt.cli import optimise as optimise_cli
+
+    if where == "final outputs":
+        real = driver.write_outputs
+
+        def interrupted_outputs(run):
+            os.kill(os.getpid(), signal.SIGINT)  # noted; the outputs are still written whole
+            return real(run)
+
+        monkeypatch.setattr(driver, "write_outputs", interrupted_outputs)
+    else:
+
+        def interrupted_injury(run_dir, corridors):
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(optimise_cli, "_injury_and_report", interrupted_injury)
+    out = tmp_path / "run"
+    argv = ["optimise", "thigh", "--profile", "quick", "--out", str(out), "--progress", "never"]
+    assert cli.main(argv) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (
+        f"pedopt: interrupted; the run is complete; its injury table and report: "
+        f"pedopt report {out}"
+    )
+    assert not (out / "report.html").exists()
+    pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
+
+
 def test_a_second_ctrl_c_outside_a_checkpoint_stops_at_once():
     interrupts = driver._Interrupts()
     interrupts._handler(signal.SIGINT, None)

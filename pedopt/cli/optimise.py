@@ -217,10 +217,17 @@ def run(args: argparse.Namespace) -> int:
         _summary(run_, result)
         if not args.no_report:
             _injury_and_report(run_.dir, args.corridors)
-    except RunInterrupted as exc:
-        raise RunInterrupted(f"{exc}; resume with: {command}", command) from None
-    except KeyboardInterrupt:
-        message = f"interrupted; the run's checkpoint is safe; resume with: {command}"
+    except (RunInterrupted, KeyboardInterrupt) as exc:
+        if run_.finished:  # stopped in the final tables or the report: only the report is left
+            report = f"pedopt report {shown(run_.dir)}" + (
+                f" --corridors {args.corridors}" if args.corridors else ""
+            )
+            message = f"interrupted; the run is complete; its injury table and report: {report}"
+            raise RunInterrupted(message) from None
+        if isinstance(exc, KeyboardInterrupt):
+            message = f"interrupted; the run's checkpoint is safe; resume with: {command}"
+        else:
+            message = f"{exc}; resume with: {command}"
         raise RunInterrupted(message, command) from None
     except OSError as exc:
         if exc.errno not in DISK_ERRNOS:

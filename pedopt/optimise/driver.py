@@ -555,6 +555,8 @@ def execute(run: Run) -> RunResult:
             run.progress.close()
             result = write_outputs(run)
             _write_manifest(run, t_start)
+            if run.interrupts.requested:  # noted while the outputs were written: they are whole
+                raise RunInterrupted(f"interrupted after the final outputs of {run.dir}")
         except KeyboardInterrupt:
             raise RunInterrupted(
                 f"interrupted after {run.where()}; the last checkpoint ({run.ckpt}) is safe"
