@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -245,6 +246,32 @@ def test_progress_always_and_never():
         progress.Progress("auto", interval_s=-1)
 
 
+def test_the_estimate_leaves_out_the_first_calls_compile():
+    """A 30 s compile in the first DOE batch must not be charged to every later design."""
+    settings = load_settings("default")
+    n = settings.nsga2.n_offsprings
+    first = {"designs": 160, "wall_s": 30.0 + 160 * 0.01}  # compile + simulation
+    later = {"designs": 40, "wall_s": 40 * 0.01}
+    run = SimpleNamespace(
+        settings=settings,
+        evaluator=SimpleNamespace(dispatch=[first, later], n_evaluated=200),
+        stage="doe",
+        doe_state=SimpleNamespace(X=np.zeros((200, 1))),
+        timings={"doe_s": 30.0 + 200 * 0.02, "nsga2_s": 0.0},
+        generation=0,
+    )
+    left = Run._time_left(run)
+    doe_left = settings.doe.budget - 200
+    generations = min(
+        settings.termination.max_generations,
+        (settings.termination.max_evaluations - 200 - doe_left) // n,
+    )
+    # the DOE's own 0.02 s per design (Kriging included) and 0.01 s per simulated design
+    assert left == pytest.approx(doe_left * 0.02 + generations * n * 0.01, rel=1e-9)
+    run.evaluator.dispatch = [first]
+    assert Run._time_left(run) is None  # the first call alone: no estimate yet
+
+
 def test_a_run_reports_progress_with_estimates(tmp_path, quick):
     stream = Stream(tty=False)
     shown = progress.Progress("always", interval_s=0, stream=stream)
@@ -258,6 +285,8 @@ def test_a_run_reports_progress_with_estimates(tmp_path, quick):
         "pedopt: DOE batch 1 (32 of at most 40 designs)",
         "pedopt: DOE batch 2 (40 of at most 40 designs)",
     ]
+    # no estimate from the first call alone (it may carry the compile), then one each time
+    assert "left" not in doe[0] and all("left" in d for d in doe[1:])
     assert len(gens) == quick.termination.max_generations
     assert gens[-1].startswith("pedopt: NSGA-II generation 4 of at most 4, ")
     assert all("elapsed" in g and "left" in g and "best f1" in g for g in gens)

@@ -267,22 +267,31 @@ class Run:
 
         The DOE's remaining designs are charged the DOE's own time per design (which
         includes fitting the Kriging models); the generations left, the time per
-        generation so far or, before the first, the simulation time per design.
+        generation so far or, before the first, the simulation time per design. The
+        session's first call is left out of the rates: it may carry the simulator's
+        one-off compile (~30 s), which made the first estimate of a default run an hour
+        instead of two minutes. So there is no estimate until a second call is timed.
         """
         d, g, t = self.settings.doe, self.settings.nsga2, self.settings.termination
-        calls = self.evaluator.dispatch
+        calls = self.evaluator.dispatch[1:]
         designs = sum(c["designs"] for c in calls)
         if not designs:
             return None
+        per_design = sum(c["wall_s"] for c in calls) / designs
+        compile_s = max(
+            self.evaluator.dispatch[0]["wall_s"]
+            - per_design * self.evaluator.dispatch[0]["designs"],
+            0.0,
+        )
         left, doe_left = 0.0, 0
         if self.stage == "doe":
             doe_done = len(self.doe_state.X) if self.doe_state is not None else 0
             doe_left = max(d.budget - doe_done, 0)
-            left += doe_left * self.timings["doe_s"] / max(doe_done, 1)
+            left += doe_left * max(self.timings["doe_s"] - compile_s, 0.0) / max(doe_done, 1)
         if self.generation:
             per_generation = self.timings["nsga2_s"] / self.generation
         else:
-            per_generation = g.n_offsprings * sum(c["wall_s"] for c in calls) / designs
+            per_generation = g.n_offsprings * per_design
         room = max(t.max_evaluations - self.evaluator.n_evaluated - doe_left, 0)
         generations = min(t.max_generations - self.generation, room // g.n_offsprings)
         return left + max(generations, 0) * per_generation
