@@ -15,6 +15,7 @@ import tomli_w
 
 from pedopt import cli, plotting
 from pedopt import corridors as pc
+from pedopt.corridors.readers import read_datasets
 from pedopt.errors import UserError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -827,6 +828,61 @@ def test_cli_import(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert c2.bottoming_out_mm == pytest.approx(10.0)
     assert "estimated" in c2.notes and "assumption" in c2.notes
     assert "replaced the existing digitized corridor" in capsys.readouterr().out
+
+
+def _side_by_side(paths: dict[str, Path], names: tuple[str, str, str], out: Path) -> Path:
+    """The three digitised curves as WebPlotDigitizer's 'Export all' writes them."""
+    curves = [np.loadtxt(paths[k], delimiter=",") for k in ("average", "upper", "lower")]
+    rows = [",".join(f"{n}," for n in names), "X,Y," * 3]
+    for i in range(max(len(c) for c in curves)):
+        cells = [f"{c[i, 0]:.7g},{c[i, 1]:.7g}" if i < len(c) else "," for c in curves]
+        rows.append(",".join(cells) + ",")  # WebPlotDigitizer ends each row with a comma
+    return _write(out, "\n".join(rows) + "\n")
+
+
+def test_cli_import_of_curves_side_by_side(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One 'Export all' file (curves of different lengths) imports as the three files do."""
+    paths = _digitised(tmp_path / "in", seed=3)
+    three = _import(paths, tmp_path / "three").corridor
+    wide = _side_by_side(paths, ("Mean", "Upper", "Lower"), tmp_path / "all.csv")
+    argv = ["corridors", "import", "--curves", str(wide), "--datasets", "mean,upper,lower"]
+    argv += ["--configuration", "leg_mid_span", "--out-dir", str(tmp_path / "one")]
+    argv += ["--citation", "synthetic digitisation (test)", "--risk50", "280"]
+    argv += ["--bottoming-out-mm", "24"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert f"read upper: {wide} (dataset 'upper')" in out
+    one = pc.load_corridor(tmp_path / "one" / "leg_mid_span.csv")
+    for field in ("x", "mean", "lower", "upper"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(three, field))
+    # the wide file given as one curve says how to read it
+    argv3 = ["corridors", "import", "--average", str(wide), "--upper", str(wide)]
+    argv3 += ["--lower", str(wide), "--configuration", "leg_mid_span"]
+    argv3 += ["--out-dir", str(tmp_path / "x")]
+    assert cli.main(argv3) == 2
+    assert "are read by `pedopt corridors import --curves FILE`" in capsys.readouterr().err
+    # the default names are not in this file: the error lists the ones that are
+    assert cli.main(argv[:4] + argv[6:]) == 2
+    err = capsys.readouterr().err
+    assert "no dataset named 'average' for the average curve; the file has 'Mean', 'Upper'" in err
+    assert cli.main([*argv, "--average", str(wide)]) == 2
+    assert "give --curves FILE or --average/--upper/--lower, not both" in capsys.readouterr().err
+
+
+def test_side_by_side_curves_refuse_a_half_filled_pair(tmp_path: Path) -> None:
+    f = _write(tmp_path / "all.csv", "a,,b,\nX,Y,X,Y\n0,0,0,0\n1,2,1,\n2,3,,\n")
+    with pytest.raises(pc.CorridorError, match=r"line 4.*dataset 'b' has an x without its y"):
+        read_datasets(f, label="curves")
+    f2 = _write(tmp_path / "nonames.csv", "X,Y,X,Y\n0,0,0,0\n1,2,1,3\n")
+    with pytest.raises(pc.CorridorError, match="expected a row of dataset names"):
+        read_datasets(f2, label="curves")
+    f3 = _write(tmp_path / "ok.csv", "a;;b;\nX;Y;X;Y\n0;0,5;0;0\n1;2;1;3\n2;2,5;;\n")
+    curves, dialect = read_datasets(f3, label="curves")
+    assert list(curves) == ["a", "b"] and dialect.decimal == ","
+    np.testing.assert_array_equal(curves["a"][1], [0.5, 2.0, 2.5])
+    np.testing.assert_array_equal(curves["b"][0], [0.0, 1.0])
 
 
 def test_cli_plot_and_plot_corridors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

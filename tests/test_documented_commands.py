@@ -156,6 +156,14 @@ def check_import(p: dict[str, Path], r: Result) -> None:
     assert "replaced the existing reconstructed corridor leg_mid_span" in r.out
 
 
+def check_import_curves(p: dict[str, Path], r: Result) -> None:
+    """The side-by-side file gives the corridor the three files of "corridors import" give."""
+    one, three = (load_corridor(d / "leg_mid_span.csv") for d in (p["tmp"] / "wide", p["mine"]))
+    for field in ("x", "mean", "lower", "upper"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(three, field))
+    assert f"read lower: {p['tmp'] / 'all.csv'} (dataset 'Lower')" in r.out
+
+
 def check_mine(p: dict[str, Path], r: Result) -> None:
     ok = {line.split()[2]: line.split()[3] for line in r.out.splitlines() if line.startswith("OK")}
     assert ok["leg_mid_span"] == "provenance=digitized"
@@ -418,6 +426,12 @@ CASES: dict[str, Case] = {
         "--citation 'test: resampled from the shipped corridor' --out-dir {mine}",
         check_import,
     ),
+    "corridors import --curves": Case(
+        "corridors import --configuration leg_mid_span --curves {tmp}/all.csv --datasets "
+        "Mean,Upper,Lower --risk50 291 --bottoming-out-mm 24 --citation 'test: resampled "
+        "from the shipped corridor' --out-dir {tmp}/wide",
+        check_import_curves,
+    ),
     "corridors check imported": Case("corridors check --dir {mine}", check_mine),
     "corridors build own configuration": Case(
         "corridors build --specimens {femur_specimens} --configuration femur_pivot_pad "
@@ -636,6 +650,12 @@ def _digitised_curves(tmp: Path) -> None:
     picked = c.iloc[::3]  # fewer points, as a hand digitisation has
     for name, column in (("avg", "mean_Nm"), ("up", "upper_Nm"), ("low", "lower_Nm")):
         picked[["deflection_mm", column]].to_csv(tmp / f"{name}.csv", index=False, header=False)
+    # the same three as WebPlotDigitizer's 'Export all' writes them: names over X,Y pairs
+    rows = ["Mean,,Upper,,Lower,", "X,Y,X,Y,X,Y,"]
+    for _, row in picked.iterrows():
+        d = f"{row['deflection_mm']}"
+        rows.append(f"{d},{row['mean_Nm']},{d},{row['upper_Nm']},{d},{row['lower_Nm']},")
+    (tmp / "all.csv").write_text("\n".join(rows) + "\n")
 
 
 def _design_files(tmp: Path) -> None:

@@ -27,9 +27,22 @@ def register(p: argparse.ArgumentParser) -> None:
     q = sub.add_parser(
         "import", help="import digitised average/upper/lower curves (e.g. WebPlotDigitizer)"
     )
-    q.add_argument("--average", required=True, help="x,y file of the corridor average")
-    q.add_argument("--upper", required=True, help="x,y file of the upper bound")
-    q.add_argument("--lower", required=True, help="x,y file of the lower bound")
+    q.add_argument("--average", help="x,y file of the corridor average")
+    q.add_argument("--upper", help="x,y file of the upper bound")
+    q.add_argument("--lower", help="x,y file of the lower bound")
+    q.add_argument(
+        "--curves",
+        metavar="FILE",
+        help="instead of the three: one file of named curves side by side "
+        "(WebPlotDigitizer 'Export all': a row of dataset names, then X,Y,X,Y...)",
+    )
+    q.add_argument(
+        "--datasets",
+        default="average,upper,lower",
+        metavar="AVERAGE,UPPER,LOWER",
+        help="with --curves: the names of the average, upper and lower datasets "
+        "(case-insensitive; default average,upper,lower)",
+    )
     q.add_argument("--configuration", required=True, choices=list(CONFIGURATIONS))
     _output_arguments(q)
     _kind_arguments(q)
@@ -335,22 +348,44 @@ def _report_written(c: object, replaced: str, out_dir: Path) -> None:
     )
 
 
+def _curve_files(args: argparse.Namespace) -> tuple[list[str], list[str] | None]:
+    """The average, upper and lower files, and the dataset names when they share one file."""
+    three = [args.average, args.upper, args.lower]
+    if args.curves is not None:
+        if any(f is not None for f in three):
+            raise UserError("give --curves FILE or --average/--upper/--lower, not both")
+        names = [n.strip() for n in args.datasets.split(",")]
+        if len(names) != 3 or not all(names):
+            raise UserError(
+                f"--datasets {args.datasets}: expected three names, AVERAGE,UPPER,LOWER"
+            )
+        return [args.curves] * 3, names
+    missing = [o for o, f in zip(("--average", "--upper", "--lower"), three, strict=True) if not f]
+    if missing:
+        raise UserError(
+            f"missing {', '.join(missing)}; expected the three curve files, or --curves FILE "
+            "with all three curves side by side"
+        )
+    return three, None
+
+
 def _import(args: argparse.Namespace) -> int:
     from pedopt.corridors import import_digitized, refuse_shipped_dir
     from pedopt.io import check_writable
 
+    files, datasets = _curve_files(args)
     out_dir = refuse_shipped_dir(args.out_dir)
     check_writable(out_dir, option="--out-dir", folder=True)
     replaced = _replaced(out_dir, args.configuration)
-    citation = _citation(
-        args,
-        "digitised by the user from "
-        f"{Path(args.average).name}, {Path(args.upper).name}, {Path(args.lower).name}",
+    sources = (
+        f"{Path(args.curves).name} (datasets {', '.join(datasets)})"
+        if datasets
+        else ", ".join(Path(f).name for f in files)
     )
+    citation = _citation(args, f"digitised by the user from {sources}")
     result = import_digitized(
-        args.average,
-        args.upper,
-        args.lower,
+        *files,
+        datasets=datasets,
         configuration=args.configuration,
         out_dir=out_dir,
         quantity=args.quantity,
@@ -369,8 +404,9 @@ def _import(args: argparse.Namespace) -> int:
         ram_speed_m_s=args.ram_speed_m_s,
         notes=args.notes,
     )
-    for label, dialect in result.dialects.items():
-        print(f"read {label}: {getattr(args, label)} ({dialect.describe()})")
+    for (label, dialect), path in zip(result.dialects.items(), files, strict=True):
+        dataset = f" (dataset {datasets[list(result.dialects).index(label)]!r})" if datasets else ""
+        print(f"read {label}: {path}{dataset} ({dialect.describe()})")
     print(result.repairs.summary())
     for r in result.repairs.repairs:
         print(

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from pedopt.corridors.format import (
     refuse_shipped_dir,
     write_corridor,
 )
-from pedopt.corridors.readers import Dialect, read_xy, sorted_unique
+from pedopt.corridors.readers import Dialect, read_datasets, read_xy, sorted_unique
 from pedopt.corridors.units import (
     ABSCISSAE,
     DEFAULT_ABSCISSA,
@@ -187,6 +188,42 @@ def repair_order(
     return lower, upper, OrderRepairs(repairs, tol, fraction, int(x.size), unit, x_unit)
 
 
+def _read_curves(
+    paths: dict[str, Path],
+    datasets: Sequence[str] | None,
+    *,
+    decimal: str | None,
+    separator: str | None,
+) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], dict[str, Dialect]]:
+    """The three raw curves, from three x,y files or from one file of named curves."""
+    if datasets is None:
+        curves, dialects = {}, {}
+        for label, path in paths.items():
+            x, y, dialects[label] = read_xy(
+                path, label=f"{label} curve", decimal=decimal, separator=separator
+            )
+            curves[label] = (x, y)
+        return curves, dialects
+    if len(datasets) != 3 or len(set(paths.values())) != 1:
+        raise UserError(
+            f"datasets = {list(datasets)!r}; expected three names (average, upper, lower) "
+            "of curves in one file"
+        )
+    path = paths["average"]
+    found, dialect = read_datasets(path, label="curves", decimal=decimal, separator=separator)
+    by_name = {name.lower(): name for name in found}
+    curves = {}
+    for label, want in zip(paths, datasets, strict=True):
+        if want.lower() not in by_name:
+            raise CorridorError(
+                path,
+                f"no dataset named {want!r} for the {label} curve; the file has "
+                f"{', '.join(map(repr, found))} (name them with --datasets AVERAGE,UPPER,LOWER)",
+            )
+        curves[label] = found[by_name[want.lower()]]
+    return curves, dict.fromkeys(paths, dialect)
+
+
 def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors import`
     average_csv: str | os.PathLike[str],
     upper_csv: str | os.PathLike[str],
@@ -209,6 +246,7 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
     failure_moment_Nm: float | None = None,
     ram_speed_m_s: float = 1.5,
     notes: str = "",
+    datasets: Sequence[str] | None = None,
 ) -> Imported:
     """Import three digitised curves (average, upper, lower) as one corridor in ``out_dir``.
 
@@ -223,7 +261,9 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
     failure moment and ``bottoming_out_mm`` to :func:`estimate_bottoming_out_mm` - both
     defaults, the dialects, the scale factors and every repair are recorded in the notes.
     ``out_dir`` must not be the shipped ``corridors/`` folder. Writes CSV and sidecar
-    atomically.
+    atomically. With ``datasets`` (average, upper, lower names) the three curves come from
+    one file of named curves side by side (:func:`~pedopt.corridors.readers.read_datasets`),
+    given as all three paths.
     """
     check_kind(quantity, abscissa)
     if configuration not in KNOWN_CONFIGURATIONS:
@@ -243,12 +283,10 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
             f"moment in Nm): the peak of a {quantity} curve is not a moment"
         )
     paths = {"average": Path(average_csv), "upper": Path(upper_csv), "lower": Path(lower_csv)}
+    raw, dialects = _read_curves(paths, datasets, decimal=decimal, separator=separator)
     curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    dialects: dict[str, Dialect] = {}
     for label, path in paths.items():
-        x, y, dialects[label] = read_xy(
-            path, label=f"{label} curve", decimal=decimal, separator=separator
-        )
+        x, y = raw[label]
         x, y = sorted_unique(path, x * x_scale, y * y_scale, f"{label} curve")
         check_plausible(path, x, y, quantity, abscissa)
         curves[label] = (x, y)

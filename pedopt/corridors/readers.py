@@ -24,6 +24,10 @@ SEPARATORS: dict[str, str] = {";": "semicolon", "\t": "tab", ",": "comma", " ": 
 """Field separators, keyed by the character (``" "`` means any run of whitespace)."""
 DECIMALS: tuple[str, ...] = (".", ",")
 
+_SIDE_BY_SIDE = (
+    "; several curves side by side, as WebPlotDigitizer's 'Export all' writes them, are "
+    "read by `pedopt corridors import --curves FILE`"
+)
 _NUMERIC_LINE = re.compile(r"^[\s\d.,;+\-eE\"']+$")
 _COMMA_SPACE = re.compile(r",\s")
 
@@ -47,9 +51,10 @@ class Table:
 
     path: Path
     header: list[str] | None
-    values: np.ndarray
+    values: np.ndarray  # NaN for the empty cells of a ``blank=True`` read
     line_numbers: list[int]
     dialect: Dialect
+    titles: list[str]  # the other text lines above the data, in file order
 
 
 def _decode(path: Path) -> str:
@@ -106,6 +111,62 @@ def _column_name(names: Sequence[str] | None, j: int) -> str:
     return names[j] if names is not None and j < len(names) else str(j + 1)
 
 
+def _text_lines(path: Path) -> tuple[list[str], str | None, list[tuple[int, str]]]:
+    """(title lines, the header line just above the data, numbered data lines)."""
+    header_line: str | None = None
+    titles: list[str] = []
+    data: list[tuple[int, str]] = []
+    for lineno, raw in enumerate(_decode(path).splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        if data or _is_numeric(line):
+            data.append((lineno, line))  # after the first numeric row every line is data
+        else:
+            if header_line is not None:
+                titles.append(header_line)
+            header_line = line
+    return titles, header_line, data
+
+
+def _numbers(
+    path: Path,
+    lineno: int,
+    cells: Sequence[str],
+    dialect: Dialect,
+    column_names: Sequence[str] | None,
+    blank: bool,
+) -> np.ndarray:
+    """One data row's cells as floats (NaN for an empty cell when ``blank``)."""
+    row = np.empty(len(cells))
+    for j, cell in enumerate(cells):
+        where = {"row": f"line {lineno}", "column": _column_name(column_names, j)}
+        if not cell:
+            if blank:
+                row[j] = math.nan
+                continue
+            raise CorridorError(
+                path,
+                f"an empty cell ({dialect.describe()}); expected a number in every "
+                f"column{_SIDE_BY_SIDE}",
+                **where,
+            )
+        text = cell.replace(",", ".") if dialect.decimal == "," else cell
+        try:
+            v = float(text)
+        except ValueError:
+            raise CorridorError(
+                path,
+                f"'{cell}' is not a number ({dialect.describe()}); expected numbers "
+                "(set --decimal and --separator if the dialect was misread)",
+                **where,
+            ) from None
+        if not math.isfinite(v):
+            raise CorridorError(path, f"'{cell}' is not finite; expected a finite number", **where)
+        row[j] = v
+    return row
+
+
 def read_table(
     path: str | os.PathLike[str],
     *,
@@ -113,13 +174,15 @@ def read_table(
     decimal: str | None = None,
     separator: str | None = None,
     column_names: Sequence[str] | None = None,
+    blank: bool = False,
 ) -> Table:
     """All numeric rows of ``path`` with the header line just above them (if any).
 
     ``label`` names the file's role in messages (e.g. 'average curve'). ``separator`` is
     one of :data:`SEPARATORS` (``" "`` for whitespace); ``decimal`` ``'.'`` or ``','``.
     Every row must have the same number of fields; ``column_names`` name the columns in
-    messages (default: their 1-based numbers).
+    messages (default: their 1-based numbers). With ``blank`` empty cells (and missing
+    trailing ones) read as NaN: curves of different lengths side by side.
     """
     path = Path(path)
     if separator is not None and separator not in SEPARATORS:
@@ -130,16 +193,7 @@ def read_table(
         raise CorridorError(path, f"decimal mark {decimal!r}; expected '.' or ','")
     if not path.is_file():
         raise CorridorError(path, f"{label} file not found")
-    header_line: str | None = None
-    data: list[tuple[int, str]] = []
-    for lineno, raw in enumerate(_decode(path).splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        if data or _is_numeric(line):
-            data.append((lineno, line))  # after the first numeric row every line is data
-        else:
-            header_line = line
+    titles, header_line, data = _text_lines(path)
     if not data:
         raise CorridorError(path, f"{label} file holds no rows of numbers")
     sep = separator or _detect_separator([s for _, s in data if _is_numeric(s)])
@@ -152,6 +206,9 @@ def read_table(
     split_rows = [(n, _split(s, sep)) for n, s in data]
     dec = decimal or _detect_decimal(path, split_rows, sep)
     width = len(split_rows[0][1])
+    if blank:
+        width = max(len(cells) for _, cells in split_rows)
+        split_rows = [(n, cells + [""] * (width - len(cells))) for n, cells in split_rows]
     values = np.empty((len(split_rows), width))
     dialect = Dialect(sep, dec)
     for i, (lineno, cells) in enumerate(split_rows):
@@ -162,30 +219,15 @@ def read_table(
                 "expected the same columns on every row",
                 row=f"line {lineno}",
             )
-        for j, cell in enumerate(cells):
-            text = cell.replace(",", ".") if dec == "," else cell
-            try:
-                v = float(text)
-            except ValueError:
-                raise CorridorError(
-                    path,
-                    f"'{cell}' is not a number ({dialect.describe()}); expected numbers "
-                    "(set --decimal and --separator if the dialect was misread)",
-                    row=f"line {lineno}",
-                    column=_column_name(column_names, j),
-                ) from None
-            if not math.isfinite(v):
-                raise CorridorError(
-                    path,
-                    f"'{cell}' is not finite; expected a finite number",
-                    row=f"line {lineno}",
-                    column=_column_name(column_names, j),
-                )
-            values[i, j] = v
+        values[i] = _numbers(path, lineno, cells, dialect, column_names, blank)
     header = _split(header_line, sep) if header_line is not None else None
     if header is not None and len(header) != width:
-        header = None  # a title line, not column names
-    return Table(path, header, values, [n for n, _ in data], dialect)
+        if blank and len(header) < width:
+            header += [""] * (width - len(header))
+        else:
+            titles.append(header_line)
+            header = None  # a title line, not column names
+    return Table(path, header, values, [n for n, _ in data], dialect, titles)
 
 
 def read_xy(
@@ -207,10 +249,11 @@ def read_xy(
     v = table.values
     if columns is None:
         if v.shape[1] != 2:
+            several = _SIDE_BY_SIDE if v.shape[1] % 2 == 0 else ""
             raise CorridorError(
                 table.path,
                 f"{v.shape[1]} values per row ({table.dialect.describe()}); expected two "
-                "columns x,y (if the numbers use decimal commas, pass --decimal ,)",
+                f"columns x,y (if the numbers use decimal commas, pass --decimal ,){several}",
                 row=f"line {table.line_numbers[0]}",
             )
         x, y = v[:, 0], v[:, 1]
@@ -238,6 +281,66 @@ def read_xy(
             table.path, f"{label} has {x.size} point(s); expected at least {min_points}"
         )
     return x.copy(), y.copy(), table.dialect
+
+
+def read_datasets(
+    path: str | os.PathLike[str],
+    *,
+    label: str,
+    decimal: str | None = None,
+    separator: str | None = None,
+) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], Dialect]:
+    """Named x,y curves side by side in one file, as WebPlotDigitizer's 'Export all' writes.
+
+    The layout: a row of dataset names over the first column of each pair, then a row of
+    axis names (``X,Y,X,Y,...``), then the numbers, with empty cells below a curve that
+    ends early. Returns ``{name: (x, y)}`` in file order (names as written) and the
+    dialect. A row with only one of a pair's cells filled is refused.
+    """
+    table = read_table(path, label=label, decimal=decimal, separator=separator, blank=True)
+    v = table.values
+    filled = ~np.all(np.isnan(v), axis=0)
+    width = int(np.nonzero(filled)[0].max()) + 1  # a trailing separator leaves empty columns
+    if width < 2 or width % 2:
+        raise CorridorError(
+            table.path,
+            f"{width} columns with numbers; expected x,y pairs, one per curve "
+            "(WebPlotDigitizer 'Export all')",
+        )
+    if table.header is None or not table.titles:
+        raise CorridorError(
+            table.path,
+            "expected a row of dataset names above a row of axis names (X,Y,X,Y...), as "
+            "WebPlotDigitizer's 'Export all' writes them",
+            row="header",
+        )
+    names_row = _split(table.titles[-1], table.dialect.separator) + [""] * width
+    curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for j in range(0, width, 2):
+        name = names_row[j]
+        if not name:
+            raise CorridorError(
+                table.path, f"no dataset name over columns {j + 1}-{j + 2}", row="header"
+            )
+        if name.lower() in (n.lower() for n in curves):
+            raise CorridorError(table.path, f"dataset name {name!r} appears twice", row="header")
+        x, y = v[:, j], v[:, j + 1]
+        half = np.isnan(x) != np.isnan(y)
+        if half.any():
+            lineno = table.line_numbers[int(np.argmax(half))]
+            raise CorridorError(
+                table.path,
+                f"dataset {name!r} has an x without its y (or a y without its x); expected "
+                "both cells of a pair filled, or both empty",
+                row=f"line {lineno}",
+            )
+        keep = ~np.isnan(x)
+        if keep.sum() < 2:
+            raise CorridorError(
+                table.path, f"dataset {name!r} has {int(keep.sum())} point(s); expected 2 or more"
+            )
+        curves[name] = (x[keep].copy(), y[keep].copy())
+    return curves, table.dialect
 
 
 def sorted_unique(
