@@ -409,6 +409,59 @@ def test_ctrl_c_after_the_search_ends_with_the_report_command(
     pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
 
 
+def _stopped_at_generation(out: Path, quick, monkeypatch, generation: int) -> None:
+    """A run stopped (as by Ctrl-C) right after generation ``generation``'s checkpoint."""
+    real = Run.save_checkpoint
+
+    def save_then_stop(self):
+        real(self)
+        if self.stage == "nsga2" and self.generation == generation:
+            self.interrupts.requested = True
+
+    monkeypatch.setattr(Run, "save_checkpoint", save_then_stop)
+    with pytest.raises(RunInterrupted):
+        execute(start_run("thigh", quick, out_dir=out, progress=driver.Progress(False)))
+    monkeypatch.setattr(Run, "save_checkpoint", real)
+
+
+def test_a_checkpoint_writes_only_the_new_evaluations(tmp_path, quick, reference_run, monkeypatch):
+    out = tmp_path / "run"
+    _stopped_at_generation(out, quick, monkeypatch, 2)
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    files = state["evaluation_files"]
+    # the DOE's batches, then one file per generation with new designs (generation 1 is
+    # the DOE's own population): each starts where the last stopped, none is empty
+    assert [f[1] for f in files[1:]] == [f[2] for f in files[:-1]] and files[0][1] == 0
+    sizes = [f[2] - f[1] for f in files]
+    assert sizes == [24, 8, 8, quick.nsga2.n_offsprings]
+    # a save that did not complete leaves a file the state does not list: it is ignored
+    # and overwritten, and the run resumes to the same front
+    orphan = out / "checkpoint" / f"evaluations-{files[-1][2]:07d}.npz"
+    orphan.write_bytes(b"torn")
+    execute(start_run("thigh", quick, resume=out, progress=driver.Progress(False)))
+    pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
+    ref_evals = pd.read_csv(reference_run.run_dir / "evaluations.csv")
+    pd.testing.assert_frame_equal(pd.read_csv(out / "evaluations.csv"), ref_evals)
+
+
+def test_a_checkpoint_of_the_earlier_format_resumes(tmp_path, quick, reference_run, monkeypatch):
+    """Checkpoints written before the per-save files held every row in evaluations.npz."""
+    out = tmp_path / "run"
+    _stopped_at_generation(out, quick, monkeypatch, 1)
+    ckpt = out / "checkpoint"
+    state = json.loads((ckpt / "state.json").read_text())
+    parts = [np.load(ckpt / name) for name, _, _ in state.pop("evaluation_files")]
+    joined = {k: np.concatenate([d[k] for d in parts]) for k in ("X", "F", "metrics")}
+    np.savez(ckpt / "evaluations.npz", metric_columns=parts[0]["metric_columns"], **joined)
+    for f in ckpt.glob("evaluations-*.npz"):
+        f.unlink()
+    (ckpt / "state.json").write_text(json.dumps(state))
+    resumed = start_run("thigh", quick, resume=out, progress=driver.Progress(False))
+    assert resumed.resume_point().startswith("resuming at generation 2 (")
+    execute(resumed)
+    pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
+
+
 def test_a_second_ctrl_c_outside_a_checkpoint_stops_at_once():
     interrupts = driver._Interrupts()
     interrupts._handler(signal.SIGINT, None)

@@ -32,7 +32,7 @@ from pymoo.operators.mutation.pm import PM
 from pedopt import __version__
 from pedopt.config import load_toml, repo_root
 from pedopt.doe import DOEState, run_doe
-from pedopt.errors import RunInterrupted
+from pedopt.errors import RunInterrupted, UserError
 from pedopt.io import atomic_write_files, atomic_write_json, atomic_write_text, check_writable
 from pedopt.optimise.evaluate import METRICS, Evaluator
 from pedopt.optimise.outputs import RunResult, write_outputs
@@ -156,6 +156,8 @@ class Run:
         self.timings = {"doe_s": 0.0, "nsga2_s": 0.0, "io_s": 0.0}
         self.doe_state: DOEState | None = None
         self._doe_bytes: tuple[tuple[Any, ...], bytes] | None = None
+        # the evaluation rows already in the checkpoint, one file per save: [name, start, stop]
+        self._chunks: list[list[Any]] = []
         self.algorithm: NSGA2 | None = None
         self.stage = "doe"
         self.stop_reason = ""
@@ -206,21 +208,36 @@ class Run:
             self._doe_bytes = (key, _json_bytes(s.to_dict()))
         return self._doe_bytes[1]
 
+    def _evaluation_files(self) -> dict[Path, bytes]:
+        """The rows evaluated since the last checkpoint, as a file of their own.
+
+        Only new rows are written: rewriting every row at every generation made a
+        default run's checkpoints write ~1 GB (6.7 MB x 150 generations). A file is named
+        by its first row, so a file left by a save that did not complete is overwritten
+        by the next one; ``state.json`` lists the files that belong to the checkpoint.
+        """
+        ev = self.evaluator
+        start = self._chunks[-1][2] if self._chunks else 0
+        stop = len(ev.log_X)
+        if stop == start:
+            return {}
+        columns = ev.metric_columns
+        buf = io.BytesIO()
+        np.savez(
+            buf,
+            X=np.array(ev.log_X[start:]),
+            F=np.array(ev.log_F[start:]),
+            metric_columns=columns,
+            metrics=np.array(ev.log_metrics[start:]).reshape(stop - start, len(columns)),
+        )
+        name = f"evaluations-{start:07d}.npz"
+        self._chunks.append([name, start, stop])
+        return {self.ckpt / name: buf.getvalue()}
+
     def save_checkpoint(self) -> None:
         t0 = time.perf_counter()
-        ev = self.evaluator
-        X = np.array(ev.log_X) if ev.log_X else np.empty((0, self.study.space.n_var))
-        F = np.array(ev.log_F) if ev.log_F else np.empty((0, 2))
-        columns = ev.metric_columns
-        payload = {
-            "X": X,
-            "F": F,
-            "metric_columns": columns,
-            "metrics": np.array(ev.log_metrics) if ev.log_metrics else np.empty((0, len(columns))),
-        }
-        buf = io.BytesIO()
-        np.savez(buf, **payload)
-        files = {self.ckpt / "evaluations.npz": buf.getvalue()}
+        chunks = len(self._chunks)
+        files = self._evaluation_files()
         if self.doe_state is not None:
             files[self.ckpt / "doe_state.json"] = self._doe_json()
         if self.algorithm is not None:
@@ -231,12 +248,16 @@ class Run:
                 "history": self.history,
                 "timings": self.timings,
                 "stop_reason": self.stop_reason,
+                "evaluation_files": self._chunks,
             }
         )
         # all files or none: a full disk must not leave a checkpoint of two moments
         self.interrupts.writing = True
         try:
             atomic_write_files(files)
+        except BaseException:
+            del self._chunks[chunks:]  # not written: the next save writes these rows again
+            raise
         finally:
             self.interrupts.writing = False
         self.timings["io_s"] += time.perf_counter() - t0
@@ -302,9 +323,22 @@ class Run:
         self.history = state["history"]
         self.timings = state["timings"]
         self.stop_reason = state["stop_reason"]
-        data = np.load(self.ckpt / "evaluations.npz", allow_pickle=False)
-        metrics = pd.DataFrame(data["metrics"], columns=[str(c) for c in data["metric_columns"]])
-        self.evaluator.preload(data["X"], data["F"], metrics)
+        # checkpoints written before the per-save files hold every row in one file
+        self._chunks = state.get("evaluation_files", [["evaluations.npz", 0, None]])
+        for name, start, _ in self._chunks:
+            data = np.load(self.ckpt / name, allow_pickle=False)
+            if start != len(self.evaluator.log_X):
+                raise UserError(
+                    f"{self.ckpt / name} starts at row {start} but {len(self.evaluator.log_X)} "
+                    "rows came before it; expected the checkpoint's files to follow each other"
+                )
+            columns = [str(c) for c in data["metric_columns"]]
+            metrics = pd.DataFrame(data["metrics"], columns=columns)
+            self.evaluator.preload(data["X"], data["F"], metrics)
+        self._chunks = [
+            [name, start, len(self.evaluator.log_X) if stop is None else stop]
+            for name, start, stop in self._chunks
+        ]
         if (self.ckpt / "doe_state.json").exists():
             self.doe_state = DOEState.from_dict(
                 json.loads((self.ckpt / "doe_state.json").read_text())
