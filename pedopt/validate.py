@@ -12,6 +12,7 @@ quasi-static curve is not filtered: at 0.01 m/s the specimen does not ring.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +23,7 @@ from pedopt.errors import UserError
 from pedopt.io import atomic_write_csv
 from pedopt.objectives import measured_moment
 from pedopt.rundir import RunData
+from pedopt.sim.rig import Rig
 from pedopt.sim.simulate import simulate
 from pedopt.sim.types import OK, SimulationResult
 
@@ -91,33 +93,49 @@ def _metrics(
     ]
 
 
+def _check_speed(rig: Rig, name: str, speed_m_s: float) -> None:
+    dynamic = rig.spec.speed_m_s
+    if dynamic is None:
+        raise UserError(
+            f"{name}: its rig {rig.spec.name} follows a displacement table; validate "
+            "compares constant speeds"
+        )
+    if speed_m_s >= dynamic:
+        raise UserError(
+            f"--speed {speed_m_s:g} m/s: expected a quasi-static speed below the test's "
+            f"{dynamic:g} m/s"
+        )
+
+
 def validate(
     run: RunData,
     design: str | int = "selected",
     *,
     speed_m_s: float = QUASI_STATIC_SPEED_M_S,
+    progress: Callable[[str], None] | None = None,
 ) -> Validation:
-    """Peak moment and bending stiffness of the design(s) at test speed and quasi-statically."""
+    """Peak moment and bending stiffness of the design(s) at test speed and quasi-statically.
+
+    ``progress`` is told, before each configuration's simulations, which one and how many
+    designs (a whole front at 0.01 m/s takes most of a minute).
+    """
     if not (math.isfinite(speed_m_s) and speed_m_s > 0):
         raise UserError(f"--speed {speed_m_s:g}: expected a positive quasi-static speed in m/s")
+    for name in run.study.corridors:  # every configuration checked before any simulation
+        _check_speed(run.study.rigs[name], name, speed_m_s)
     rows, X = run.designs(design)
     chars = run.study.space.decode(X, check_bounds=False)
     cfc = run.settings.objectives.moment_filter_cfc
     chosen = run.selected_eval
     records: list[dict[str, Any]] = []
     curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
-    for name, corridor in run.study.corridors.items():
+    for k, (name, corridor) in enumerate(run.study.corridors.items(), start=1):
         rig = run.study.rigs[name]
-        dynamic = rig.spec.speed_m_s
-        if dynamic is None:
-            raise UserError(
-                f"{name}: its rig {rig.spec.name} follows a displacement table; validate "
-                "compares constant speeds"
-            )
-        if speed_m_s >= dynamic:
-            raise UserError(
-                f"--speed {speed_m_s:g} m/s: expected a quasi-static speed below the test's "
-                f"{dynamic:g} m/s"
+        dynamic = float(rig.spec.speed_m_s)
+        if progress is not None:
+            progress(
+                f"{name} ({k} of {len(run.study.corridors)}): {len(X)} design(s) at "
+                f"{dynamic:g} and {speed_m_s:g} m/s"
             )
         options = run.sim_options(name)
         # the same deflection resolution at the slow speed; no filtering needed there

@@ -33,8 +33,15 @@ def test_peak_and_stiffness_of_a_hand_made_curve():
 
 def test_validate_a_run_and_damping_raises_the_dynamic_ratio(quick_leg_run, capsys):
     assert cli.main(["validate", str(quick_leg_run)]) == 0
-    out = capsys.readouterr().out
+    captured = capsys.readouterr()
+    out = captured.out
     assert "leg_mid_span: peak" in out and "Schreiber 1.69" in out
+    # progress on stderr before each configuration's simulations
+    lines = [line for line in captured.err.splitlines() if "validating" in line]
+    assert [line.split(" (")[0] for line in lines] == [
+        f"pedopt: validating leg_{c}" for c in ("proximal_third", "mid_span", "distal_third")
+    ]
+    assert "(2 of 3): 1 design(s) at 1.5 and 0.01 m/s, elapsed" in lines[1]
     frame = pd.read_csv(quick_leg_run / "validation.csv")
     assert set(frame["configuration"]) == {"leg_proximal_third", "leg_mid_span", "leg_distal_third"}
     assert frame["selected"].all() and (frame["status"] == "ok").all()

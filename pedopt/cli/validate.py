@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 
 from pedopt.cli.common import add_run_sources, positive_float
 
@@ -40,7 +42,16 @@ def run(args: argparse.Namespace) -> int:
 
     run_ = open_run(args.run_dir, corridor_dir=args.corridors, study_file=args.study)
     announce_compile(run_.settings.simulation.engine)
-    result = validate(run_, args.design, speed_m_s=args.speed)
+    started = time.monotonic()
+
+    def progress(what: str) -> None:
+        print(
+            f"pedopt: validating {what}, elapsed {time.monotonic() - started:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    result = validate(run_, args.design, speed_m_s=args.speed, progress=progress)
     write_validation(run_, result)
     for line in summary_lines(result.frame):
         print(line)
