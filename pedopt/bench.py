@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -221,8 +222,15 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
 
     settings = load_settings(profile)
     runs: dict[int, list[dict[str, Any]]] = {j: [] for j in jobs}
-    for _ in range(repeats):
+    for k in range(repeats):
         for j in jobs:
+            # each takes a minute or more, silent otherwise
+            print(
+                f"bench: leg calibration ('{profile}' profile, --jobs {j}), run {k + 1} of "
+                f"{repeats}...",
+                file=sys.stderr,
+                flush=True,
+            )
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
                 run = start_run(
