@@ -168,16 +168,20 @@ def load_study(
     ``corridor`` file are looked up (default: the shipped ``corridors/``);
     ``model_path`` replaces the study's model file (a run directory records both).
     """
-    path = study_path(segment)
+    # absolute: a run directory records these paths, and is reopened from anywhere
+    path = study_path(segment).absolute()
     raw = load_toml(path)
     check_fields(raw, path, "", ["model", "configurations"], STUDY_OPTIONAL)
     base = path.parent
     model_file = (
-        Path(model_path) if model_path is not None else _resolve(base, raw["model"], path, "model")
+        Path(model_path).absolute()
+        if model_path is not None
+        else _resolve(base, raw["model"], path, "model")
     )
     shipped = str(segment) in SEGMENTS
     model = load_segment(str(segment) if shipped else model_file.stem, model_file)
     directory = Path(corridor_dir) if corridor_dir is not None else default_corridor_dir()
+    directory = directory.absolute()
     if corridor_dir is not None and not directory.is_dir():
         raise FileNotFoundError(f"corridor directory {directory} does not exist")
     items = raw["configurations"]

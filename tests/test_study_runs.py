@@ -193,3 +193,26 @@ def test_commands_that_read_a_study_run(study, reference, capsys):
         )
         == 0
     )
+
+
+def test_a_run_made_with_relative_paths_reopens_from_anywhere(study, reference, monkeypatch):
+    """--study, --corridors and --out given relative to the folder pedopt ran in."""
+    monkeypatch.chdir(study["tmp"])
+    argv = ["optimise", "--study", "study.toml", "--corridors", "corridors", "--out", "rel"]
+    argv += ["--config", "tiny.toml", "--profile", "tiny", "--no-report", "--progress", "never"]
+    assert cli.main(argv) == 0
+    config = (study["tmp"] / "rel" / "config.toml").read_text()
+    assert f'corridor_dir = "{study["tmp"] / "corridors"}"' in config
+    assert f'study = "{study["tmp"] / "study.toml"}"' in config
+    monkeypatch.chdir(repo_root())  # elsewhere: every command that reads the run still works
+    run = str(study["tmp"] / "rel")
+    assert cli.main(["injury", run]) == 0
+    assert cli.main(["report", run]) == 0
+    pd.testing.assert_frame_equal(_front(study["tmp"] / "rel"), _front(reference))
+    # a run recorded with relative paths (before they were made absolute) still resumes
+    # from the folder it was made in
+    path = study["tmp"] / "rel" / "config.toml"
+    path.write_text(config.replace(f"{study['tmp']}/", ""))
+    monkeypatch.chdir(study["tmp"])
+    resume = ["optimise", "--study", "study.toml", "--corridors", "corridors", "--resume", "rel"]
+    assert cli.main([*resume, "--config", "tiny.toml", "--profile", "tiny"]) == 0

@@ -488,6 +488,10 @@ def _open_resumed(
             f"{run_dir} is a {stored.get('segment')!r} run; cannot resume it as "
             f"a {segment!r} optimisation"
         )
+    for key in ("study", "corridor_dir", "model_config"):
+        # runs made before paths were recorded absolute: relative to where pedopt runs
+        if isinstance(stored.get(key), str):
+            stored[key] = str(Path(stored[key]).absolute())
     changes = config_differences(stored, json.loads(json.dumps(config)))
     if changes:
         raise ValueError(
