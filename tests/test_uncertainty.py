@@ -35,10 +35,13 @@ from pedopt.sim.simulate import simulate
 from pedopt.study import load_study
 from pedopt.uncertainty import files
 from pedopt.uncertainty.calibrations import (
+    Prefixed,
     band_fraction,
+    calibrate,
     check_reusable,
     scatter_draws,
     seed_list,
+    with_seed,
     write_scatter_corridors,
 )
 from pedopt.uncertainty.explore import reflect, walk
@@ -486,6 +489,34 @@ def test_reuse_refuses_a_run_of_another_problem(quick_leg, tmp_path):
     assert check_reusable(run, other) == 99  # another seed is what --reuse is for
     with pytest.raises(UserError, match="not a finished pedopt run"):
         check_reusable(run, tmp_path)
+
+
+def test_seed_calibrations_of_a_study_run_use_its_study(tmp_path):
+    """A run of another study than the segment's (here the skin-damping variant) is
+    calibrated again with its own study: the seed runs had used the shipped one."""
+    table = load_settings("quick").to_dict()
+    table.pop("profile")
+    table["doe"] |= {"n_initial": 8, "batch_size": 4, "budget": 8}
+    table["nsga2"] |= {"pop_size": 8, "n_offsprings": 8}
+    table["termination"] |= {"max_generations": 2, "max_evaluations": 40}
+    settings = settings_from_dict(table, "tiny", "test")
+    study = REPO / "configs" / "studies" / "thigh_skin_damping.toml"
+    execute(start_run(study, settings, out_dir=tmp_path / "run", progress=DriverProgress(False)))
+    run = open_run(tmp_path / "run")
+    seed_run = calibrate(
+        run,
+        with_seed(run.settings, run.settings.seed + 1),
+        tmp_path / "seed",
+        corridor_dir=run.config["corridor_dir"],
+        corridors_changed=False,
+        jobs=1,
+        scheduler=None,
+        progress=Prefixed(lambda message: None, ""),
+    )
+    config = tomllib.loads((seed_run / "config.toml").read_text())
+    assert config["study"] == run.config["study"] == str(study)
+    assert "skin_damping" in config["variables"]
+    assert config["settings"]["seed"] == run.settings.seed + 1
 
 
 # --------------------------------------------------------------------------- whole analyses

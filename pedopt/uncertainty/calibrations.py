@@ -127,8 +127,10 @@ def calibrate(
     """
     if is_finished(run_dir):
         return run_dir
+    # the run's own study file (a shipped segment's, or e.g. the skin-damping variant's)
+    target = run.study.source_path
     study = load_study(
-        run.segment, corridor_dir=corridor_dir, travel_margin_m=settings.travel_margin_mm * 1e-3
+        target, corridor_dir=corridor_dir, travel_margin_m=settings.travel_margin_mm * 1e-3
     )
     changes = _differences(
         run.config, resolved_config(study, settings), corridors=corridors_changed
@@ -137,11 +139,11 @@ def calibrate(
         raise UserError(
             f"cannot calibrate {run.dir}'s problem again with the driver: "
             + "; ".join(changes[:6])
-            + "; expected the shipped model and settings the run used"
+            + "; expected the study, model and settings the run used"
         )
     resume = run_dir if is_run_dir(run_dir) else None
     new = start_run(
-        run.segment,
+        target,
         settings,
         out_dir=run_dir,
         corridor_dir=corridor_dir,
