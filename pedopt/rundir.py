@@ -80,6 +80,20 @@ def resolved_config(study: Study, settings: OptimiseSettings) -> dict[str, Any]:
     }
 
 
+PATH_KEYS = ("study", "corridor_dir", "model_config")
+"""The paths in ``config.toml``; recorded absolute, but relative in runs made before."""
+
+
+def absolute_paths(config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with its relative paths made absolute, relative to where pedopt runs
+    (as they were read when recorded relative)."""
+    out = dict(config)
+    for key in PATH_KEYS:
+        if isinstance(out.get(key), str):
+            out[key] = str(Path(out[key]).absolute())
+    return out
+
+
 def config_differences(a: Any, b: Any, prefix: str = "") -> list[str]:
     """Human-readable differences between two nested configurations (``key: old -> new``)."""
     if isinstance(a, dict) and isinstance(b, dict):
@@ -213,7 +227,7 @@ def open_run(
             f"{run_dir} is not a pedopt run directory (no config.toml); expected the output "
             "folder of `pedopt optimise`"
         )
-    config = load_toml(run_dir / CONFIG)
+    config = absolute_paths(load_toml(run_dir / CONFIG))
     for key in ("segment", "settings", "corridor_digest", "model_digest", "corridor_dir"):
         if key not in config:
             raise UserError(f"{run_dir / CONFIG}: missing key {key}")

@@ -20,6 +20,7 @@ from pedopt.config import repo_root
 from pedopt.corridors import Reference, build_corridor
 from pedopt.optimise.driver import Progress, Run, execute, start_run
 from pedopt.optimise.settings import load_settings
+from pedopt.rundir import open_run
 from pedopt.synthetic import Scatter, known_curve, write_specimens
 
 EXAMPLE = repo_root() / "examples" / "femur_pivot_pad"
@@ -216,3 +217,7 @@ def test_a_run_made_with_relative_paths_reopens_from_anywhere(study, reference, 
     monkeypatch.chdir(study["tmp"])
     resume = ["optimise", "--study", "study.toml", "--corridors", "corridors", "--resume", "rel"]
     assert cli.main([*resume, "--config", "tiny.toml", "--profile", "tiny"]) == 0
+    # ... and reads back with absolute paths, as every command that compares configs needs
+    config = open_run("rel").config
+    assert config["study"] == str(study["tmp"] / "study.toml")
+    assert config["corridor_dir"] == str(study["tmp"] / "corridors")

@@ -45,6 +45,7 @@ from pedopt.rundir import (
     CHECKPOINT,
     CONFIG,
     MANIFEST,
+    absolute_paths,
     config_differences,
     is_finished,
     resolved_config,
@@ -482,16 +483,12 @@ def _open_resumed(
 ) -> Run:
     if not (run_dir / CONFIG).is_file():
         raise FileNotFoundError(f"{run_dir} is not a pedopt run directory (no config.toml)")
-    stored = load_toml(run_dir / CONFIG)
+    stored = absolute_paths(load_toml(run_dir / CONFIG))
     if stored.get("segment") != segment:
         raise ValueError(
             f"{run_dir} is a {stored.get('segment')!r} run; cannot resume it as "
             f"a {segment!r} optimisation"
         )
-    for key in ("study", "corridor_dir", "model_config"):
-        # runs made before paths were recorded absolute: relative to where pedopt runs
-        if isinstance(stored.get(key), str):
-            stored[key] = str(Path(stored[key]).absolute())
     changes = config_differences(stored, json.loads(json.dumps(config)))
     if changes:
         raise ValueError(

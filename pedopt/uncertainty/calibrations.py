@@ -27,6 +27,7 @@ from pedopt.optimise.settings import OptimiseSettings
 from pedopt.rundir import (
     CONFIG,
     RunData,
+    absolute_paths,
     config_differences,
     is_finished,
     is_run_dir,
@@ -80,7 +81,7 @@ def check_reusable(run: RunData, path: str | Path) -> int:
             f"--reuse {path}: not a finished pedopt run (needs config.toml, manifest.json and "
             "pareto.csv); expected the output folder of a completed `pedopt optimise`"
         )
-    other = load_toml(path / CONFIG)
+    other = absolute_paths(load_toml(path / CONFIG))
     changes = _differences(run.config, other, corridors=False)
     if changes:
         raise UserError(
