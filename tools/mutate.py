@@ -109,6 +109,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the kernel's proximal estimate uses the distal support",
     ),
     Mutation(
+        "kernel_one_lane_drops_a_facet",
+        "pedopt/sim/kernel.py",
+        "for j in range(min(CHUNK, hi - f0)):",
+        "for j in range(min(CHUNK - 1, hi - f0)):",
+        ("tests/test_kernel_blocks.py::test_a_batch_across_blocks_equals_its_designs_alone",),
+        "one design alone leaves the last facet of each facet chunk out of the contact sums",
+    ),
+    Mutation(
         "select_weighted_sum",
         "pedopt/optimise/select.py",
         "score = np.max(Fn * np.asarray(weights), axis=1)",

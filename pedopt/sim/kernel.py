@@ -70,6 +70,12 @@ STOP_TIME, STOP_DEFLECTION, STOP_MOMENT = 0, 1, 2  # then J totals, then J elast
 ) = range(18)
 F_TABLES = 18  # then PM slots each of xs, force slopes, energy slopes (see run)
 
+# A one-lane block takes its facets CHUNK at a time (see _facet_pass_one); the rows
+# of its chunk scratch hold each facet's share of the sums.
+CHUNK = 16
+FT_DEPTH, FT_TOUCH, FT_FU, FT_FV, FT_TORQUE, FT_XU, FT_XV, FT_XT = range(8)
+FT_ROWS = 8
+
 # numba's cache sees edits to this file only; drop it when forces.py or types.py changed
 ensure_fresh_cache(__file__)
 
@@ -236,10 +242,116 @@ if numba is not None:
                     fw[F_ENERGY * W + w] += e if on else 0.0
 
     @_jit
+    def _facet_pass_one(fw, tslots, mode, fpad, chunk, lo, hi, nose, radius, ram_v, mu, v_reg):
+        """:func:`_facet_pass` for a block of one lane, vectorised over the facets instead.
+
+        Facets go :data:`CHUNK` at a time. The first loop is :func:`_facet_pass`'s
+        arithmetic, facet by facet with no sum across facets, into the rows of
+        ``chunk`` (an array of its own: stores into ``fw``, which the loop reads, would
+        keep LLVM from vectorising it); the second adds each facet's share in facet
+        order, as the lane loop does: the same numbers to the last bit. ``fpad`` holds
+        the facets' local coordinates and areas, padded by a chunk.
+        """
+        PM = len(tslots)
+        full = len(mode) == 1  # a compile-time constant
+        r2 = radius * radius
+        c = fw[F_COS]
+        s = fw[F_SIN]
+        pu = fw[F_PU]
+        pw = fw[F_PW]
+        ram_w = fw[F_RAM_W]
+        vu0 = fw[F_VU]
+        vw0 = fw[F_VW]
+        omega = fw[F_OMEGA]
+        damping = fw[F_DAMPING]
+        for f0 in range(lo, hi, CHUNK):
+            for j in range(CHUNK):
+                a0 = fpad[0, f0 + j]
+                a1 = fpad[1, f0 + j]
+                area = fpad[2, f0 + j]
+                ru = c * a0 - s * a1
+                rw = s * a0 + c * a1
+                du = pu + ru - nose
+                dw = pw + rw - ram_w
+                d2 = du * du + dw * dw
+                skip = (du >= radius) | (du <= -radius) | ((dw > 0.0) & (d2 >= r2))
+                dist = math.sqrt(d2)
+                pen = radius - dist
+                depth = radius + dist if dw <= 0.0 else pen
+                on = (not skip) & (pen > 0.0)
+                nu = du / dist
+                nw = dw / dist
+                x = np.maximum(pen, 0.0)
+                acc = 0.0 * x
+                x0 = 0.0 * fw[F_TABLES]
+                slope = 0.0 * x
+                for k in range(PM):
+                    slope = fw[F_TABLES + PM + k]
+                    x1 = fw[F_TABLES + k]
+                    acc = _segment(acc, x, x0, x1, slope)
+                    x0 = x1
+                f_el = _extension(acc, x, x0, slope) * area
+                if full:
+                    vu = vu0 - omega * rw
+                    vw = vw0 + omega * ru - ram_v
+                    rate = -(vu * nu + vw * nw)
+                    f_n = _contact_normal(f_el, pen, rate, damping, area)
+                    slip = -vu * nw + vw * nu
+                    f_t = _friction(slip, f_n, mu, v_reg)
+                else:
+                    f_n = _contact_normal(f_el, pen, 0.0, 0.0, area)
+                    f_t = 0.0
+                excess = f_n - f_el
+                fu = f_n * nu - f_t * nw
+                fv = f_n * nw + f_t * nu
+                xu = excess * nu - f_t * nw
+                xv = excess * nw + f_t * nu
+                fu = fu if on else 0.0
+                fv = fv if on else 0.0
+                xu = xu if on else 0.0
+                xv = xv if on else 0.0
+                chunk[FT_DEPTH * CHUNK + j] = depth if not skip else -math.inf
+                chunk[FT_TOUCH * CHUNK + j] = 1.0 if on & (f_n > 0.0) else 0.0
+                chunk[FT_FU * CHUNK + j] = fu
+                chunk[FT_FV * CHUNK + j] = fv
+                chunk[FT_TORQUE * CHUNK + j] = ru * fv - rw * fu
+                if full:
+                    chunk[FT_XU * CHUNK + j] = xu
+                    chunk[FT_XV * CHUNK + j] = xv
+                    chunk[FT_XT * CHUNK + j] = ru * xv - rw * xu
+            for j in range(min(CHUNK, hi - f0)):
+                depth = chunk[FT_DEPTH * CHUNK + j]
+                deepest = fw[F_MAX_PEN]
+                fw[F_MAX_PEN] = depth if depth > deepest else deepest
+                fw[F_TOUCH] = 1.0 if chunk[FT_TOUCH * CHUNK + j] != 0.0 else fw[F_TOUCH]
+                fw[F_FORCE_U] += chunk[FT_FU * CHUNK + j]
+                fw[F_FORCE_W] += chunk[FT_FV * CHUNK + j]
+                fw[F_TORQUE] += chunk[FT_TORQUE * CHUNK + j]
+                if full:
+                    fw[F_EXCESS_U] += chunk[FT_XU * CHUNK + j]
+                    fw[F_EXCESS_W] += chunk[FT_XV * CHUNK + j]
+                    fw[F_EXCESS_T] += chunk[FT_XT * CHUNK + j]
+
+    @_jit
     def _facets(
-        fw, W, tslots, mode, facet_local, facet_area, lo, hi, nose, radius, ram_v, mu, v_reg
+        fw,
+        W,
+        tslots,
+        mode,
+        facet_local,
+        facet_area,
+        lo,
+        hi,
+        nose,
+        radius,
+        ram_v,
+        mu,
+        v_reg,
+        fpad,
+        chunk,
     ):
-        """:func:`_facet_pass` compiled for the block's lane count and mode (0 or 1)."""
+        """:func:`_facet_pass` compiled for the block's lane count and mode (0 or 1); one
+        lane runs :func:`_facet_pass_one`."""
         if W == LANES:
             if mode == 0:
                 _facet_pass(
@@ -274,37 +386,9 @@ if numba is not None:
                     v_reg,
                 )
         elif mode == 0:
-            _facet_pass(
-                fw,
-                (0,),
-                tslots,
-                (),
-                facet_local,
-                facet_area,
-                lo,
-                hi,
-                nose,
-                radius,
-                ram_v,
-                mu,
-                v_reg,
-            )
+            _facet_pass_one(fw, tslots, (), fpad, chunk, lo, hi, nose, radius, ram_v, mu, v_reg)
         else:
-            _facet_pass(
-                fw,
-                (0,),
-                tslots,
-                (0,),
-                facet_local,
-                facet_area,
-                lo,
-                hi,
-                nose,
-                radius,
-                ram_v,
-                mu,
-                v_reg,
-            )
+            _facet_pass_one(fw, tslots, (0,), fpad, chunk, lo, hi, nose, radius, ram_v, mu, v_reg)
 
     @_jit
     def _energies(fw, W, tslots, facet_local, facet_area, lo, hi, noses, radius):
@@ -813,6 +897,13 @@ if numba is not None:
                 r = math.sqrt(facet_local[f, 0] ** 2 + facet_local[f, 1] ** 2)
                 reach[b] = max(reach[b], r)
         win = np.zeros((nb, 2), dtype=np.int64)
+        # a one-lane block's facets: local coordinates and areas, padded by a chunk
+        fpad = np.zeros((3, facet_local.shape[0] + CHUNK))
+        for f in range(facet_local.shape[0]):
+            fpad[0, f] = facet_local[f, 0]
+            fpad[1, f] = facet_local[f, 1]
+            fpad[2, f] = facet_area[f]
+        chunk = np.empty(FT_ROWS * CHUNK)
         ref = np.zeros((nb, 3, W))
         ref_ram = np.zeros(W)
         half_margin = 0.5 * WINDOW_MARGIN
@@ -989,6 +1080,8 @@ if numba is not None:
                             ram_v,
                             mu_contact,
                             v_reg,
+                            fpad,
+                            chunk,
                         )
                         for w in range(W):
                             touched[kn, w] = touched[kn, w] | (fw[F_TOUCH * W + w] != 0.0)
