@@ -37,7 +37,13 @@ class State:
 
 def rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Rotate 2-vectors v (..., 2) by angles with cosines c and sines s (broadcast)."""
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+    u = c * v[..., 0] - s * v[..., 1]
+    w = s * v[..., 0] + c * v[..., 1]
+    # filled in place: np.stack costs more than the arithmetic on a design's few points
+    out = np.empty(u.shape + (2,), dtype=np.result_type(u, w))
+    out[..., 0] = u
+    out[..., 1] = w
+    return out
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

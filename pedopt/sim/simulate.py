@@ -118,9 +118,11 @@ def equilibrium(
     K = r_xs.shape[2]
     xs_t = np.moveaxis(r_ys, 2, 0)  # inverse function: swap the tables
     ys_t = np.moveaxis(r_xs, 2, 0)
+    slopes_t = forces.pwl_slopes(xs_t, ys_t, K)  # the same tables in every pass
     for _ in range(4):
         ps = pose(q, link_local)
-        ucg = ps.parent[..., 0] + rotate(cg_local, ps.c, ps.s)[..., 0]
+        # rotate(cg_local, ps.c, ps.s)[..., 0], without its unused w half
+        ucg = ps.parent[..., 0] + (ps.c * cg_local[:, 0] - ps.s * cg_local[:, 1])
         axles = _axles(ps, rig, support_local)
         ua, ub = axles[:, 0, 0], axles[:, 1, 0]
         rb = np.sum(weight * (ucg - ua[:, None]), axis=1) / (ub - ua)
@@ -134,7 +136,7 @@ def equilibrium(
             ],
             axis=1,
         )
-        phi = -forces.pwl_odd(moments, xs_t, ys_t, K)
+        phi = -forces.pwl_odd_with_slopes(moments, xs_t, slopes_t, K)
         q = np.zeros((n, nb + 2))
         q[:, 0:2] = rig.joint[0]
         q[:, 3:] = np.cumsum(phi, axis=1)
