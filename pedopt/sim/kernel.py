@@ -6,7 +6,8 @@ repeats, lane by lane, the reference arithmetic in the reference's order. So a
 design's numbers do not depend on the block it runs in or on its neighbours (a
 diverging lane is frozen and never touches the others), and the batch equals its
 designs one by one to the last bit. The facet contact, most of the work, is one
-branch-free loop over the lanes that LLVM turns into SIMD instructions. Only facets
+branch-free loop over the lanes that LLVM turns into SIMD instructions (a block of one
+lane vectorises it over the facets instead, and sums in facet order). Only facets
 that can touch a nose before the bodies move :data:`WINDOW_MARGIN` are visited; the
 window is rebuilt when they have.
 
