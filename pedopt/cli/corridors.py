@@ -404,9 +404,9 @@ def _import(args: argparse.Namespace) -> int:
         ram_speed_m_s=args.ram_speed_m_s,
         notes=args.notes,
     )
-    for (label, dialect), path in zip(result.dialects.items(), files, strict=True):
-        dataset = f" (dataset {datasets[list(result.dialects).index(label)]!r})" if datasets else ""
-        print(f"read {label}: {path}{dataset} ({dialect.describe()})")
+    for i, (label, dialect) in enumerate(result.dialects.items()):
+        dataset = f" (dataset {datasets[i]!r})" if datasets else ""
+        print(f"read {label}: {files[i]}{dataset} ({dialect.describe()})")
     print(result.repairs.summary())
     for r in result.repairs.repairs:
         print(
