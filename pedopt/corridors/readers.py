@@ -4,7 +4,9 @@ One job: turn a small delimited text file into numbers, whatever its dialect. Th
 separator (``;``, tab, ``,`` or whitespace) and the decimal mark (``.`` or ``,``, as in
 ``12,5;103,2`` from European locales) are detected from the data lines, or set by the
 caller. Header lines before the data, ``#`` comments, blank lines, quotes and a UTF-8 BOM
-are tolerated. Every failure is a :class:`CorridorError` naming the file and line.
+are tolerated. Several named curves side by side in one file (WebPlotDigitizer's "Export
+all") are read by :func:`read_datasets`. Every failure is a :class:`CorridorError` naming
+the file and line.
 """
 
 from __future__ import annotations
