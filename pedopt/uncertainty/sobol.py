@@ -191,34 +191,30 @@ def sobol_region(
     d = len(names)
     label = f"Sobol {region.name} ({method})"
     q2 = np.full(len(outputs), math.nan)
+    # the designs simulated: Saltelli's points themselves, or a Kriging surrogate's training set
     if method == "simulator":
         design = saltelli_sample(region.lower, region.upper, n_base, region.seed)
         X = design.stacked()
-        Y = evaluate_blocks(
-            X,
-            evaluate,
-            len(outputs),
-            block_rows=block_rows,
-            checkpoint=checkpoint,
-            progress=progress,
-            label=label,
-        )
-        designs = {j: (design, Y[:, j]) for j in range(len(outputs))}
-        n_simulated = len(X)
-        base = n_base
     elif method == "surrogate":
         rng = np.random.default_rng(region.seed)
         U = maximin_lhs(n_train, d, rng, n_candidates=10, n_swaps=200)
         X = scale_to_bounds(U, region.lower, region.upper)
-        Y = evaluate_blocks(
-            X,
-            evaluate,
-            len(outputs),
-            block_rows=block_rows,
-            checkpoint=checkpoint,
-            progress=progress,
-            label=label,
-        )
+    else:
+        raise ValueError(f"method = {method!r}; expected 'simulator' or 'surrogate'")
+    Y = evaluate_blocks(
+        X,
+        evaluate,
+        len(outputs),
+        block_rows=block_rows,
+        checkpoint=checkpoint,
+        progress=progress,
+        label=label,
+    )
+    n_simulated = len(X)
+    if method == "simulator":
+        designs = {j: (design, Y[:, j]) for j in range(len(outputs))}
+        base = n_base
+    else:
         design = saltelli_sample(region.lower, region.upper, surrogate_n_base, region.seed)
         points = design.stacked()
         designs = {}
@@ -233,10 +229,7 @@ def sobol_region(
             q2[j] = float(model.q2()[0])
             designs[j] = (design, model.predict(points)[:, 0])
             progress(f"{label}: Kriging of {outputs[j]} on {int(ok.sum())} designs, Q2 {q2[j]:.3f}")
-        n_simulated = len(X)
         base = surrogate_n_base
-    else:
-        raise ValueError(f"method = {method!r}; expected 'simulator' or 'surrogate'")
 
     frames = []
     for j, output in enumerate(outputs):
