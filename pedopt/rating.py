@@ -129,6 +129,56 @@ def _cache_dtw_kernels() -> None:
                 obj.enable_caching()
 
 
+def cross_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """``np.corrcoef(a, b)[0][-1]`` to the last bit, without its wrappers' overhead.
+
+    The same numpy calls on the same (2, n) array (row means, the product with its own
+    transpose, the scale by 1 / (n - 1)), then the same four divisions and square roots
+    on scalars, which IEEE arithmetic rounds alike. The ISO phase search calls it about
+    200 times per rating; np.corrcoef spends most of its 66 us there in argument handling.
+    """
+    X = np.concatenate((a[None, :], b[None, :]), axis=0)
+    X -= X.mean(axis=1)[:, None]
+    c = np.dot(X, X.T.conj())
+    c *= np.true_divide(1, X.shape[1] - 1)
+    s0 = math.sqrt(c[0, 0])
+    s1 = math.sqrt(c[1, 1])
+    r = c[0, 1] / s0 / s1
+    # np.clip(nan) is nan; min/max would turn it into a bound
+    return float(r) if -1.0 <= r <= 1.0 else float(np.clip(r, -1.0, 1.0))
+
+
+def _fast_iso_class(iso18571: type) -> type:
+    """The package's class with its phase search on :func:`cross_correlation`.
+
+    The search itself is the package's (ISO 18571's order: shift left first, update on a
+    strictly greater correlation, least shift on ties); a test holds every score of this
+    class equal to the package's own on random and real curves.
+    """
+
+    class FastISO18571(iso18571):
+        def _get_shifted_curve_and_pr(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+            ref = self.reference_curve
+            cmp_ = self.comparison_curve
+            r, c = ref[:, 1], cmp_[:, 1]
+            window_size = int(np.floor(len(c) * self._max_shift) + 1)
+            ccr_max = cross_correlation(r, c)
+            idx_max = 0
+            t_ts, cae_ts = ref, cmp_
+            for idx in range(1, window_size):
+                left = cross_correlation(r[:-idx], c[idx:])
+                if left > ccr_max:
+                    ccr_max, idx_max = left, idx
+                    t_ts, cae_ts = ref[:-idx, :], cmp_[idx:, :]
+                right = cross_correlation(r[idx:], c[:-idx])
+                if right > ccr_max:
+                    ccr_max, idx_max = right, idx
+                    t_ts, cae_ts = ref[idx:, :], cmp_[:-idx, :]
+            return cae_ts.copy(), t_ts.copy(), idx_max, ccr_max
+
+    return FastISO18571
+
+
 @functools.cache
 def _iso_class() -> Any:
     """The package's ISO18571 class, or None if it cannot be imported (imported lazily:
@@ -138,7 +188,7 @@ def _iso_class() -> Any:
     except ImportError:
         return None
     _cache_dtw_kernels()
-    return ISO18571
+    return _fast_iso_class(ISO18571)
 
 
 def available() -> bool:

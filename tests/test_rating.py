@@ -78,6 +78,44 @@ def test_overall_matches_package(package):
     assert r.grade == pr.grade(r.overall)
 
 
+def test_fast_phase_search_is_the_packages_to_the_bit(package):
+    """pedopt's phase search (cross_correlation) against the package's own class: every
+    score, the shift and the correlation equal to the last bit, on curves with shifts
+    either way, noise, a flat stretch, a reversed curve and an uncorrelated one."""
+    rng = np.random.default_rng(7)
+    g = np.linspace(0.0, L, pr.DEFAULT_N_POINTS)
+    ref = moment(g)
+    cases = [ref, ref[::-1].copy(), np.r_[ref[:50], np.full(g.size - 50, ref[50])]]
+    for shift in (-0.3, -0.05, 0.0, 0.02, 0.15, 0.3):
+        cases.append(0.9 * moment(g * (1.0 + shift)) + rng.normal(0.0, 3.0, g.size))
+    cases.append(rng.normal(0.0, 1.0, g.size))  # uncorrelated: the search's ties
+    fast = pr._iso_class()
+    assert fast is not package.ISO18571 and issubclass(fast, package.ISO18571)
+    for y in cases:
+        a = np.column_stack([g, ref])
+        b = np.column_stack([g, y])
+        mine, theirs = fast(a, b), package.ISO18571(a, b)
+        assert mine._n_eps == theirs._n_eps
+        assert mine._rho_e == theirs._rho_e
+        assert np.array_equal(mine._cae_ts, theirs._cae_ts)
+        assert np.array_equal(mine._t_ts, theirs._t_ts)
+        for score in ("corridor", "phase", "magnitude", "slope", "overall"):
+            got = getattr(mine, f"{score}_rating")(ndigits=-1)
+            want = getattr(theirs, f"{score}_rating")(ndigits=-1)
+            assert got == want or (math.isnan(got) and math.isnan(want)), score
+
+
+@pytest.mark.parametrize("n", [2, 3, 17, 500])
+def test_cross_correlation_is_corrcoef_to_the_bit(n):
+    rng = np.random.default_rng(n)
+    for _ in range(50):
+        a, b = rng.normal(size=n) * 1e3, rng.normal(size=n) + rng.normal()
+        assert pr.cross_correlation(a, b) == np.corrcoef(a, b)[0][-1]
+    assert pr.cross_correlation(a, a) == np.corrcoef(a, a)[0][-1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        assert math.isnan(pr.cross_correlation(a, np.ones(n)))
+
+
 def test_phase_shift_lowers_phase(package):
     # shifted by 5 % of the range: ISO's phase score reaches 0 at a 20 % shift (k_p = 1)
     r = pr.rate(X, REF, X, moment(X - 0.05 * L))
