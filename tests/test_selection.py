@@ -16,7 +16,7 @@ import pytest
 
 from pedopt.config import load_toml
 from pedopt.optimise.driver import Progress, execute, start_run
-from pedopt.optimise.select import select
+from pedopt.optimise.select import extend_front, pareto_indices, select
 from pedopt.optimise.settings import load_settings
 
 W = (0.9, 0.1)
@@ -71,6 +71,27 @@ def test_ties_go_to_the_smaller_f1():
     F = np.array([[0.2, 0.0], [0.1, 1.0]])
     assert select(F, "asf", (0.5, 0.5)) == 1
     assert select(F[::-1], "asf", (0.5, 0.5)) == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_front_grown_chunk_by_chunk_is_the_front_of_every_row(seed):
+    """extend_front, as the driver calls it at every generation, against pareto_indices over
+    all rows: ties, exact duplicates (old and new), penalised rows and a chunk that adds
+    nothing to the front."""
+    rng = np.random.default_rng(seed)
+    penalty = 10.0
+    f1 = rng.random(600)
+    # near a trade-off line, coarse: a front of many members, ties and duplicates
+    F = np.round(np.column_stack([f1, 1.0 - f1 + 0.2 * rng.random(600)]), 2)
+    F[rng.random(600) < 0.05] = penalty
+    F[300:340] = F[100:140]  # a chunk of repeats
+    F[340:360] = 1.5  # a chunk dominated by everything before it
+    front, start = np.empty(0, dtype=np.intp), 0
+    for stop in (0, 1, 40, 100, 160, 300, 340, 360, 361, 600):
+        front = extend_front(front, F[:stop], start, penalty)
+        start = stop
+        assert np.array_equal(front, pareto_indices(F[:stop], penalty)), stop
+    assert front.size > 10
 
 
 def test_unknown_rule_is_refused():

@@ -38,7 +38,7 @@ from pedopt.optimise.evaluate import METRICS, Evaluator
 from pedopt.optimise.outputs import RunResult, write_outputs
 from pedopt.optimise.problem import CalibrationProblem
 from pedopt.optimise.progress import Progress, Status
-from pedopt.optimise.select import hypervolume, pareto_indices
+from pedopt.optimise.select import extend_front, hypervolume
 from pedopt.optimise.settings import OptimiseSettings
 from pedopt.parallel import CONNECT_TIMEOUT_S, check_backend
 from pedopt.rundir import (
@@ -159,6 +159,9 @@ class Run:
         self._doe_bytes: tuple[tuple[Any, ...], bytes] | None = None
         # the evaluation rows already in the checkpoint, one file per save: [name, start, stop]
         self._chunks: list[list[Any]] = []
+        # every evaluation's objectives and their front, grown at each generation
+        self._F = np.empty((0, 2))
+        self._front = np.empty(0, dtype=np.intp)
         self.algorithm: NSGA2 | None = None
         self.stage = "doe"
         self.stop_reason = ""
@@ -408,9 +411,22 @@ class Run:
         algorithm.setup(self.problem, seed=self.settings.seed, verbose=False)
         return algorithm
 
+    def _objectives_and_front(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every evaluation's (f1, f2) and the indices of their Pareto front.
+
+        Both grow from the last call's (see :func:`extend_front`): converting the whole
+        log and sorting it at every generation cost 2 s of a default run.
+        """
+        log = self.evaluator.log_F
+        start = len(self._F)
+        if len(log) > start:
+            self._F = np.concatenate([self._F, np.array(log[start:]).reshape(-1, 2)])
+        self._front = extend_front(self._front, self._F, start, self.settings.objectives.penalty)
+        return self._F, self._front
+
     def _record_generation(self, gen: int, elapsed: float) -> None:
-        F = np.array(self.evaluator.log_F)
-        front = F[pareto_indices(F, self.settings.objectives.penalty)]
+        F, index = self._objectives_and_front()
+        front = F[index]
         hv = hypervolume(front, self.settings.termination.hv_reference)
         self.history.append(
             {
@@ -469,7 +485,7 @@ class Run:
                 f"gen {gen:3d} | evals {h['evaluations']:6d} | best f1 {h['best_f1']:.4f} | "
                 f"best f2 {h['best_f2']:.4f} | HV {h['hypervolume']:.4f} | "
                 f"<= {per_gen * max(t_max - gen, 0):5.0f} s left",
-                np.array(self.evaluator.log_F),
+                self._F,
             )
             if not self.stop_reason:
                 self._stop_if_asked()

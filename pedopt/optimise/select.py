@@ -22,6 +22,18 @@ def pareto_indices(F: np.ndarray, penalty: float) -> np.ndarray:
     return np.sort(ok[front])
 
 
+def extend_front(front: np.ndarray, F: np.ndarray, start: int, penalty: float) -> np.ndarray:
+    """``pareto_indices(F, penalty)``, from the front of ``F[:start]`` and the rows after it.
+
+    A row dominated by an earlier row stays dominated, and a duplicate keeps its first
+    occurrence (the older row), so the front of every row is the front of the old front
+    and the new rows: the same indices, found from a few hundred rows instead of every
+    evaluation at every generation.
+    """
+    candidates = np.concatenate([np.asarray(front, dtype=np.intp), np.arange(start, len(F))])
+    return candidates[pareto_indices(F[candidates], penalty)]
+
+
 def hypervolume(F: np.ndarray, reference: tuple[float, float]) -> float:
     """Hypervolume dominated by F (minimisation) up to ``reference``."""
     F = np.asarray(F, dtype=float)
