@@ -147,6 +147,8 @@ class ToyRun(Run):
         self.progress = Progress("never")
         self.interrupts = _Interrupts()
         self._session_start = time.perf_counter()
+        self._F = np.empty((0, 2))
+        self._front = np.empty(0, dtype=np.intp)
         self.checkpoints = 0
 
     def save_checkpoint(self) -> None:
