@@ -304,7 +304,9 @@ def _snapshot(folder: Path) -> dict[str, tuple[bytes, int]]:
     }
 
 
-def test_ctrl_c_stops_with_one_line_and_resumes_to_the_same_front(tmp_path, reference_run):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_stops_with_one_line_and_resumes_to_the_same_front(tmp_path, reference_run, signum):
+    """Ctrl-C, or SIGTERM (kill, a batch scheduler's time limit, docker stop), alike."""
     out = tmp_path / "run"
     argv = ["optimise", "thigh", "--profile", "quick", "--out", str(out), "--no-report"]
     proc = subprocess.Popen(
@@ -320,7 +322,7 @@ def test_ctrl_c_stops_with_one_line_and_resumes_to_the_same_front(tmp_path, refe
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no checkpoint within 120 s"
             time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -460,6 +462,18 @@ def test_a_checkpoint_of_the_earlier_format_resumes(tmp_path, quick, reference_r
     assert resumed.resume_point().startswith("resuming at generation 2 (")
     execute(resumed)
     pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
+
+
+def test_sigterm_as_ctrl_c_raises_keyboard_interrupt_and_restores_the_handler():
+    """What `pedopt uncertainty` runs its analysis under: SIGTERM raises KeyboardInterrupt
+    (which the command turns into its resume line), and the handler before is back after."""
+    from pedopt.cli.common import sigterm_as_ctrl_c
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt), sigterm_as_ctrl_c():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler runs at the next bytecode; never reached
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_a_second_ctrl_c_outside_a_checkpoint_stops_at_once():

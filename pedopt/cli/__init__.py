@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="pedopt",
         description="Calibrate multi-body pedestrian leg and thigh models against "
         "dynamic bending corridors (after Kerrigan et al.).",
-        epilog="Exit status: 0 ok, 2 bad input, 130 interrupted (Ctrl-C).",
+        epilog="Exit status: 0 ok, 2 bad input, 130 interrupted (Ctrl-C or SIGTERM).",
     )
     parser.add_argument("--version", action="version", version=f"pedopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)

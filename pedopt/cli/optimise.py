@@ -25,7 +25,7 @@ examples:
   pedopt optimise leg --resume runs/leg-seed3 --profile quick --seed 3
   pedopt optimise thigh --jobs 2 --progress always --progress-interval 30
 
-A run stopped by Ctrl-C (exit status 130) or by a full disk (exit status 2)
+A run stopped by Ctrl-C or SIGTERM (exit status 130) or by a full disk (exit status 2)
 prints the exact --resume command that carries it on from its last checkpoint.
 """
 

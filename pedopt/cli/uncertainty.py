@@ -8,7 +8,7 @@ import shlex
 import sys
 from typing import Any
 
-from pedopt.cli.common import scheduler_argument
+from pedopt.cli.common import scheduler_argument, sigterm_as_ctrl_c
 from pedopt.errors import RunInterrupted
 
 
@@ -162,17 +162,18 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     command = _resume_command(args)
     try:
-        result = run_uncertainty(
-            args.run_dir,
-            settings,
-            jobs=args.jobs,
-            scheduler=args.scheduler,
-            reuse=args.reuse,
-            resume=args.resume,
-            truth=args.truth,
-            corridor_dir=args.corridors,
-            progress=Progress(),
-        )
+        with sigterm_as_ctrl_c():
+            result = run_uncertainty(
+                args.run_dir,
+                settings,
+                jobs=args.jobs,
+                scheduler=args.scheduler,
+                reuse=args.reuse,
+                resume=args.resume,
+                truth=args.truth,
+                corridor_dir=args.corridors,
+                progress=Progress(),
+            )
     except (RunInterrupted, KeyboardInterrupt) as exc:
         inner = f"{exc}; " if isinstance(exc, RunInterrupted) else ""
         raise RunInterrupted(

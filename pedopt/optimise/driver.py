@@ -54,7 +54,7 @@ from pedopt.study import Study, load_study
 
 
 class _Interrupts:
-    """Ctrl-C during a run: noted by a handler, acted on at the next safe point.
+    """Ctrl-C (or SIGTERM) during a run: noted by a handler, acted on at the next safe point.
 
     A KeyboardInterrupt raised wherever the main thread happens to be could land
     between the files of a checkpoint (each file is atomic, the set is not): an
@@ -62,7 +62,10 @@ class _Interrupts:
     one generation off, to another front. So the first Ctrl-C only sets a flag,
     which the driver checks after each checkpoint; a second one stops at once,
     except while a checkpoint is being written (the previous checkpoint is then
-    still the whole, consistent state).
+    still the whole, consistent state). SIGTERM, which ``kill``, ``timeout``, a batch
+    scheduler's time limit and ``docker stop`` send, is handled the same way: by
+    default it ended the process on the spot, with no resume line, and could land
+    between a checkpoint's renames.
     """
 
     def __init__(self) -> None:
@@ -79,11 +82,12 @@ class _Interrupts:
         if threading.current_thread() is not threading.main_thread():
             yield self  # signals reach only the main thread; nothing to install
             return
-        previous = signal.signal(signal.SIGINT, self._handler)
+        previous = {n: signal.signal(n, self._handler) for n in (signal.SIGINT, signal.SIGTERM)}
         try:
             yield self
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for n, handler in previous.items():
+                signal.signal(n, handler)
 
 
 def _json_bytes(obj: Any) -> bytes:
