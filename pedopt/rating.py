@@ -133,7 +133,7 @@ def cross_correlation(a: np.ndarray, b: np.ndarray) -> float:
     """``np.corrcoef(a, b)[0][-1]`` to the last bit, without its wrappers' overhead.
 
     The same numpy calls on the same (2, n) array (row means, the product with its own
-    transpose, the scale by 1 / (n - 1)), then the same four divisions and square roots
+    transpose, the scale by 1 / (n - 1)), then the same two square roots and two divisions
     on scalars, which IEEE arithmetic rounds alike. The ISO phase search calls it about
     200 times per rating; np.corrcoef spends most of its 66 us there in argument handling.
     """
@@ -152,28 +152,29 @@ def _fast_iso_class(iso18571: type) -> type:
     """The package's class with its phase search on :func:`cross_correlation`.
 
     The search itself is the package's (ISO 18571's order: shift left first, update on a
-    strictly greater correlation, least shift on ties); a test holds every score of this
-    class equal to the package's own on random and real curves.
+    strictly greater correlation, least shift on ties). A test holds every score of this
+    class equal to the package's own on synthetic curves; the default front's 528 ratings
+    were checked equal as well.
     """
 
     class FastISO18571(iso18571):
-        def _get_shifted_curve_and_pr(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        def _get_shifted_curve_and_pr(self) -> tuple[np.ndarray, np.ndarray, int, float]:
             ref = self.reference_curve
-            cmp_ = self.comparison_curve
-            r, c = ref[:, 1], cmp_[:, 1]
+            comp = self.comparison_curve
+            r, c = ref[:, 1], comp[:, 1]
             window_size = int(np.floor(len(c) * self._max_shift) + 1)
             ccr_max = cross_correlation(r, c)
             idx_max = 0
-            t_ts, cae_ts = ref, cmp_
+            t_ts, cae_ts = ref, comp
             for idx in range(1, window_size):
                 left = cross_correlation(r[:-idx], c[idx:])
                 if left > ccr_max:
                     ccr_max, idx_max = left, idx
-                    t_ts, cae_ts = ref[:-idx, :], cmp_[idx:, :]
+                    t_ts, cae_ts = ref[:-idx, :], comp[idx:, :]
                 right = cross_correlation(r[idx:], c[:-idx])
                 if right > ccr_max:
                     ccr_max, idx_max = right, idx
-                    t_ts, cae_ts = ref[idx:, :], cmp_[:-idx, :]
+                    t_ts, cae_ts = ref[idx:, :], comp[:-idx, :]
             return cae_ts.copy(), t_ts.copy(), idx_max, ccr_max
 
     return FastISO18571
