@@ -81,7 +81,8 @@ def test_overall_matches_package(package):
 def test_fast_phase_search_is_the_packages_to_the_bit(package):
     """pedopt's phase search (cross_correlation) against the package's own class: every
     score, the shift and the correlation equal to the last bit, on curves with shifts
-    either way, noise, a flat stretch, a reversed curve and an uncorrelated one."""
+    either way, noise, a flat stretch, a reversed curve, an uncorrelated one and two
+    warped ones."""
     rng = np.random.default_rng(7)
     g = np.linspace(0.0, L, pr.DEFAULT_N_POINTS)
     ref = moment(g)
@@ -89,6 +90,8 @@ def test_fast_phase_search_is_the_packages_to_the_bit(package):
     for shift in (-0.3, -0.05, 0.0, 0.02, 0.15, 0.3):
         cases.append(0.9 * moment(g * (1.0 + shift)) + rng.normal(0.0, 3.0, g.size))
     cases.append(rng.normal(0.0, 1.0, g.size))  # uncorrelated: the search's ties
+    # warped, not shifted: the magnitude score's DTW has work to do
+    cases += [moment(L * (g / L) ** p) for p in (0.5, 1.8)]
     fast = pr._iso_class()
     assert fast is not package.ISO18571 and issubclass(fast, package.ISO18571)
     for y in cases:
