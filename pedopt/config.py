@@ -38,7 +38,7 @@ def load_toml(path: str | os.PathLike) -> dict[str, Any]:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: invalid TOML: {exc}") from exc
+        raise UserError(f"{path}: invalid TOML: {exc}") from exc
 
 
 def check_keys(
@@ -52,10 +52,10 @@ def check_keys(
     allowed = set(required) | set(optional)
     missing = [k for k in required if k not in table]
     if missing:
-        raise ValueError(f"{where}: missing key(s) {', '.join(missing)}")
+        raise UserError(f"{where}: missing key(s) {', '.join(missing)}")
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"{where}: unknown key(s) {', '.join(unknown)}; "
             f"expected keys: {', '.join(sorted(allowed))}"
         )

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from pedopt import __version__
+from pedopt.errors import UserError
 from pedopt.injury import (
     CRITERION,
     PAPER_INJURY_MOMENTS_NM,
@@ -121,12 +122,12 @@ def damping_table(
     rates up to ``max_factor * rate_limit`` on ``c * rate_limit * (rate/rate_limit)^0.06``.
     """
     if not (math.isfinite(rate_limit) and rate_limit > 0):
-        raise ValueError(
+        raise UserError(
             f"peak joint rate = {rate_limit!r} rad/s; expected a positive rate (the design's "
             "joints did not move in the bending simulations)"
         )
     if not (max_factor > 1 and n_points >= 1):
-        raise ValueError(
+        raise UserError(
             f"max_factor = {max_factor!r}, n_points = {n_points!r}; expected max_factor > 1 "
             "and n_points >= 1"
         )
@@ -210,7 +211,7 @@ def build_export(
     """The complete export of one design ('selected' or an eval id) as a JSON-ready dict."""
     design = parse_design(design)
     if design == "all":
-        raise ValueError("design = 'all'; an export holds one design: expected 'selected' or ID")
+        raise UserError("design = 'all'; an export holds one design: expected 'selected' or ID")
     rows, X = run.designs(design)
     row = rows.iloc[0]
     eval_id = int(row["eval"])
@@ -379,7 +380,7 @@ def _number_text(value: float) -> str:
 def to_madymo_xml(export: dict[str, Any], *, id_start: int = 1) -> str:
     """The export's functions as well-formed XML (``FUNCTION.XY`` with XY_PAIR tables)."""
     if not (isinstance(id_start, int) and id_start >= 1):
-        raise ValueError(f"id_start = {id_start!r}; expected an integer >= 1")
+        raise UserError(f"id_start = {id_start!r}; expected an integer >= 1")
     root = ET.Element(
         XML_ROOT, {"SEGMENT": export["segment"], "EVAL": str(export["design"]["eval"])}
     )
@@ -410,7 +411,7 @@ def export_design(
     Default output: ``RUN_DIR/<segment>_eval<ID>_characteristics.json`` (or ``.xml``).
     """
     if fmt not in FORMATS:
-        raise ValueError(f"format = {fmt!r}; expected one of {', '.join(FORMATS)}")
+        raise UserError(f"format = {fmt!r}; expected one of {', '.join(FORMATS)}")
     run = open_run(run_dir, corridor_dir=corridor_dir, segment=segment, study_file=study_file)
     data = build_export(run, design)
     suffix = ".json" if fmt == "json" else ".xml"

@@ -10,13 +10,26 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import filtfilt
 
+from pedopt.errors import UserError
+
+J211_CLASSES: tuple[int, ...] = (60, 180, 600, 1000)
+"""The channel frequency classes SAE J211-1 defines (Table 1); another number is a typo."""
+
+
+def check_cfc(cfc: object, where: str) -> float:
+    """``cfc`` as 0 (no filtering) or one of the J211 classes, else a one-line error."""
+    if isinstance(cfc, bool) or not isinstance(cfc, int | float) or cfc not in (0, *J211_CLASSES):
+        classes = ", ".join(str(c) for c in J211_CLASSES)
+        raise UserError(f"{where} = {cfc!r}; expected an SAE J211 class ({classes}) or 0 (raw)")
+    return float(cfc)
+
 
 def cfc_coefficients(cfc: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Digital (b, a) of one pass of the J211 filter for sample interval ``dt``."""
     if not cfc > 0:
-        raise ValueError(f"cfc = {cfc!r}; expected a positive channel frequency class")
+        raise UserError(f"cfc = {cfc!r}; expected a positive channel frequency class")
     if not 0 < dt < 1.0 / (4.0 * 2.0775 * cfc):
-        raise ValueError(
+        raise UserError(
             f"sample interval {dt!r} s is too coarse for CFC {cfc:g}; expected "
             f"< {1.0 / (4.0 * 2.0775 * cfc):.3g} s"
         )

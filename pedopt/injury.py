@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from pedopt.errors import UserError
 from pedopt.io import atomic_write_csv, atomic_write_json
 from pedopt.rundir import INJURY, SELECTED, RunData, open_run
 from pedopt.sim.rig import Rig
@@ -97,7 +98,7 @@ def _check_probability(p: Any) -> np.ndarray:
     bad = ~((arr > 0.0) & (arr < 1.0))
     if bad.any():
         value = float(arr.reshape(-1)[np.flatnonzero(bad.reshape(-1))[0]])
-        raise ValueError(f"risk p = {value!r}; expected a probability strictly between 0 and 1")
+        raise UserError(f"risk p = {value!r}; expected a probability strictly between 0 and 1")
     return arr
 
 
@@ -106,9 +107,7 @@ def _check_moment(moment: Any) -> np.ndarray:
     bad = ~(np.isfinite(arr) & (arr >= 0.0))
     if bad.any():
         value = float(arr.reshape(-1)[np.flatnonzero(bad.reshape(-1))[0]])
-        raise ValueError(
-            f"bending moment M = {value!r}; expected a finite moment magnitude >= 0 Nm"
-        )
+        raise UserError(f"bending moment M = {value!r}; expected a finite moment magnitude >= 0 Nm")
     return arr
 
 
@@ -132,26 +131,26 @@ class RiskCurve:
     def __post_init__(self) -> None:
         where = f"risk curve {self.configuration}"
         if self.model not in RISK_MODELS:
-            raise ValueError(f"{where}: model = {self.model!r}; expected one of {RISK_MODELS}")
+            raise UserError(f"{where}: model = {self.model!r}; expected one of {RISK_MODELS}")
         if self.provenance not in RISK_PROVENANCES:
-            raise ValueError(
+            raise UserError(
                 f"{where}: provenance = {self.provenance!r}; expected one of {RISK_PROVENANCES}"
             )
         if self.model == "weibull":
             for name in ("shape", "scale_Nm"):
                 value = getattr(self, name)
                 if not (math.isfinite(value) and value > 0):
-                    raise ValueError(f"{where}: {name} = {value!r}; expected a number > 0")
+                    raise UserError(f"{where}: {name} = {value!r}; expected a number > 0")
             object.__setattr__(
                 self, "median_Nm", self.scale_Nm * math.log(2.0) ** (1.0 / self.shape)
             )
         else:
             if not (math.isfinite(self.median_Nm) and self.median_Nm > 0):
-                raise ValueError(
+                raise UserError(
                     f"{where}: median_Nm = {self.median_Nm!r}; expected a moment > 0 Nm"
                 )
             if not (math.isfinite(self.width_Nm) and self.width_Nm > 0):
-                raise ValueError(f"{where}: width_Nm = {self.width_Nm!r}; expected a width > 0 Nm")
+                raise UserError(f"{where}: width_Nm = {self.width_Nm!r}; expected a width > 0 Nm")
 
     @classmethod
     def weibull_from_median(
@@ -165,9 +164,9 @@ class RiskCurve:
     ) -> RiskCurve:
         """The Weibull curve with 50% risk at ``median_Nm``: lambda = M50 / ln(2)^(1/k)."""
         if not (math.isfinite(shape) and shape > 0):
-            raise ValueError(f"risk curve {configuration}: shape = {shape!r}; expected > 0")
+            raise UserError(f"risk curve {configuration}: shape = {shape!r}; expected > 0")
         if not (math.isfinite(median_Nm) and median_Nm > 0):
-            raise ValueError(
+            raise UserError(
                 f"risk curve {configuration}: median_Nm = {median_Nm!r}; expected a moment > 0 Nm"
             )
         scale = median_Nm / math.log(2.0) ** (1.0 / shape)
@@ -190,7 +189,7 @@ class RiskCurve:
         else:
             m = self.median_Nm + self.width_Nm * np.log(p / (1.0 - p))
             if np.any(m < 0):
-                raise ValueError(
+                raise UserError(
                     f"risk curve {self.configuration}: risk {p!r} lies below the curve's "
                     "risk at M = 0; expected a higher probability"
                 )
@@ -229,7 +228,7 @@ def default_risk_curve(corridor: Any) -> RiskCurve:
 
 def _number(value: Any, where: str, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{where}: {key} = {value!r}; expected a number")
+        raise UserError(f"{where}: {key} = {value!r}; expected a number")
     return float(value)
 
 
@@ -254,28 +253,28 @@ def load_risk_curves(
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: invalid TOML: {exc}") from None
+        raise UserError(f"{path}: invalid TOML: {exc}") from None
     curves: dict[str, RiskCurve] = {}
     for name, corridor in corridors.items():
         where = f"{path}, table [{name}]"
         table = data.get(name)
         if not isinstance(table, dict):
-            raise ValueError(f"{path}: no risk curve for {name}; expected a [{name}] table")
+            raise UserError(f"{path}: no risk curve for {name}; expected a [{name}] table")
         model = table.get("model")
         if model not in RISK_MODELS:
-            raise ValueError(f"{where}: model = {model!r}; expected one of {RISK_MODELS}")
+            raise UserError(f"{where}: model = {model!r}; expected one of {RISK_MODELS}")
         required, choice = _RISK_KEYS[model]
         missing = sorted(required - set(table))
         unknown = sorted(set(table) - required - choice)
         if missing:
-            raise ValueError(f"{where}: missing key(s) {', '.join(missing)}")
+            raise UserError(f"{where}: missing key(s) {', '.join(missing)}")
         if unknown:
-            raise ValueError(
+            raise UserError(
                 f"{where}: unknown key(s) {', '.join(unknown)}; expected "
                 f"{', '.join(sorted(required | choice))}"
             )
         if model == "weibull" and len(choice & set(table)) != 1:
-            raise ValueError(f"{where}: expected exactly one of scale_Nm or median_Nm")
+            raise UserError(f"{where}: expected exactly one of scale_Nm or median_Nm")
         median = table.get("median_Nm")
         if median == "corridor":
             median = corridor.risk50_moment_Nm
@@ -330,7 +329,7 @@ def injury_options(
 ) -> dict[str, SimOptions]:
     """Per-configuration options of the stop-at-50%-risk runs."""
     if not (math.isfinite(travel_factor) and travel_factor > 0):
-        raise ValueError(
+        raise UserError(
             f"travel_factor = {travel_factor!r}; expected a positive multiple of the "
             "corridor's last deflection"
         )
@@ -377,7 +376,7 @@ def compute_injury(
     curves, curve_source = load_risk_curves(run.study.corridors, risk_curves)
     if target_scale != 1.0:
         if not (math.isfinite(target_scale) and target_scale > 0):
-            raise ValueError(f"target scale {target_scale:g}; expected a positive factor")
+            raise UserError(f"target scale {target_scale:g}; expected a positive factor")
         curves = {
             n: RiskCurve.weibull_from_median(
                 n,

@@ -37,7 +37,8 @@ import pandas as pd
 
 from pedopt import rating
 from pedopt.corridors import Corridor
-from pedopt.filters import cfc_filter
+from pedopt.errors import UserError
+from pedopt.filters import cfc_filter, check_cfc
 from pedopt.sim.types import OK, SimulationResult
 
 METRICS: tuple[str, ...] = ("nrms", "rms_Nm", "inside", "ratio_error", "status")
@@ -60,28 +61,24 @@ class ObjectiveSettings:
 
     def __post_init__(self) -> None:
         if self.f1 not in F1_CHOICES:
-            raise ValueError(f"f1 = {self.f1!r}; expected one of {', '.join(F1_CHOICES)}")
+            raise UserError(f"f1 = {self.f1!r}; expected one of {', '.join(F1_CHOICES)}")
         n = self.rating_points
         if (
             isinstance(n, bool)
             or not isinstance(n, int)
             or not rating.MIN_N_POINTS <= n <= rating.MAX_N_POINTS
         ):
-            raise ValueError(
+            raise UserError(
                 f"rating_points = {n!r}; expected an integer in "
                 f"{rating.MIN_N_POINTS}..{rating.MAX_N_POINTS}"
             )
-        if not self.moment_filter_cfc >= 0:
-            raise ValueError(
-                f"moment_filter_cfc = {self.moment_filter_cfc!r}; expected >= 0 "
-                "(0 disables filtering)"
-            )
+        check_cfc(self.moment_filter_cfc, "moment_filter_cfc")
         if not self.target_ratio > 0:
-            raise ValueError(f"target_ratio = {self.target_ratio!r}; expected > 0")
+            raise UserError(f"target_ratio = {self.target_ratio!r}; expected > 0")
         if not 0 < self.ratio_min_share <= 1:
-            raise ValueError(f"ratio_min_share = {self.ratio_min_share!r}; expected in (0, 1]")
+            raise UserError(f"ratio_min_share = {self.ratio_min_share!r}; expected in (0, 1]")
         if not self.penalty > 0:
-            raise ValueError(f"penalty = {self.penalty!r}; expected > 0")
+            raise UserError(f"penalty = {self.penalty!r}; expected > 0")
 
 
 def metric_names(settings: ObjectiveSettings) -> tuple[str, ...]:
@@ -147,13 +144,13 @@ def measured_channel(
     elif quantity == "force":
         values = result.measured_force
     else:
-        raise ValueError(f"quantity {quantity!r}; expected 'moment' or 'force'")
+        raise UserError(f"quantity {quantity!r}; expected 'moment' or 'force'")
     if abscissa == "deflection":
         x = np.nanmax(np.where(np.isfinite(result.deflection), result.deflection, -np.inf), 0)
     elif abscissa == "time":
         x = np.asarray(result.time, dtype=float)
     else:
-        raise ValueError(f"abscissa {abscissa!r}; expected 'deflection' or 'time'")
+        raise UserError(f"abscissa {abscissa!r}; expected 'deflection' or 'time'")
     return x, _filtered(values, result.time, cfc)
 
 

@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 import re
 import time
 import weakref
@@ -109,10 +110,11 @@ def parse_scheduler(text: str) -> SchedulerSpec:
     if local:
         n = local.group(1)
         if not (n.isdigit() and int(n) >= 1):
-            raise ValueError(
+            raise UserError(
                 f"scheduler = {text!r}: {n!r} is not a worker count; expected 'local:N' "
                 "with N a positive integer, e.g. 'local:2'"
             )
+        check_worker_count(int(n), f"scheduler = {text!r}: workers")
         return SchedulerSpec(text, workers=int(n))
     if text.startswith("tcp://"):
         parts = urlsplit(text)
@@ -121,16 +123,16 @@ def parse_scheduler(text: str) -> SchedulerSpec:
         except ValueError:
             port = None
         if not parts.hostname or port is None or not 1 <= port <= 65535:
-            raise ValueError(
+            raise UserError(
                 f"scheduler = {text!r}: expected 'tcp://HOST:PORT' with a host name or "
                 "address and a port in 1-65535, e.g. 'tcp://10.0.0.5:8786'"
             )
         if parts.path not in ("", "/") or parts.query or parts.fragment:
-            raise ValueError(
+            raise UserError(
                 f"scheduler = {text!r}: expected 'tcp://HOST:PORT' with nothing after the port"
             )
         return SchedulerSpec(text, address=f"tcp://{parts.netloc}")
-    raise ValueError(f"scheduler = {text!r}; expected {SCHEDULER_FORMS}")
+    raise UserError(f"scheduler = {text!r}; expected {SCHEDULER_FORMS}")
 
 
 def import_distributed(purpose: str = "a Dask scheduler") -> ModuleType:
@@ -144,12 +146,35 @@ def import_distributed(purpose: str = "a Dask scheduler") -> ModuleType:
         ) from exc
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS and Windows have no affinity call
+        return os.cpu_count() or 1
+
+
+def check_worker_count(workers: int, what: str) -> int:
+    """Refuse more local worker processes than cores: they only slow the run and its stop.
+
+    Each worker is a whole process with its own simulator; past one per core they queue
+    for the same cores, and a Ctrl-C must then stop every one of them.
+    """
+    cores = usable_cores()
+    if workers > cores:
+        raise UserError(
+            f"{what} = {workers}; this machine gives pedopt {cores} core(s): expected at most "
+            f"{cores} local workers (use --scheduler tcp://HOST:PORT for a cluster's workers)"
+        )
+    return workers
+
+
 def check_connect_timeout(seconds: float) -> float:
     """A connect timeout must be a finite number of seconds > 0."""
     if isinstance(seconds, bool) or not isinstance(seconds, int | float):
-        raise ValueError(f"connect timeout = {seconds!r}; expected a number of seconds > 0")
+        raise UserError(f"connect timeout = {seconds!r}; expected a number of seconds > 0")
     if not (math.isfinite(seconds) and seconds > 0):
-        raise ValueError(f"connect timeout = {seconds:g} s; expected a number of seconds > 0")
+        raise UserError(f"connect timeout = {seconds:g} s; expected a number of seconds > 0")
     return float(seconds)
 
 
@@ -158,13 +183,14 @@ def check_backend(
 ) -> SchedulerSpec | None:
     """Validate the parallel settings without starting anything (fails early)."""
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs = {jobs!r}; expected a positive integer")
+        raise UserError(f"jobs = {jobs!r}; expected a positive integer")
+    check_worker_count(jobs, "jobs")
     check_connect_timeout(connect_timeout)
     if scheduler is None:
         return None
     spec = parse_scheduler(scheduler)
     if jobs != 1:
-        raise ValueError(
+        raise UserError(
             f"jobs = {jobs} with scheduler = {scheduler!r}: give one or the other "
             "(a Dask cluster's workers set the parallelism)"
         )
@@ -196,13 +222,13 @@ def plan_chunks(
         ("tasks_per_worker", tasks_per_worker),
     ]:
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} = {value!r}; expected a positive integer")
+            raise UserError(f"{name} = {value!r}; expected a positive integer")
     if not (math.isfinite(overhead_s) and overhead_s >= 0):
-        raise ValueError(f"overhead_s = {overhead_s!r}; expected a finite time >= 0 s")
+        raise UserError(f"overhead_s = {overhead_s!r}; expected a finite time >= 0 s")
     if not (math.isfinite(per_design_s) and per_design_s > 0):
-        raise ValueError(f"per_design_s = {per_design_s!r}; expected a finite time > 0 s")
+        raise UserError(f"per_design_s = {per_design_s!r}; expected a finite time > 0 s")
     if not 0 < max_overhead < 1:
-        raise ValueError(f"max_overhead = {max_overhead!r}; expected a fraction in (0, 1)")
+        raise UserError(f"max_overhead = {max_overhead!r}; expected a fraction in (0, 1)")
     k_overhead = max(1, n_designs // min_chunk(overhead_s, per_design_s, max_overhead))
     k_workers = math.ceil(n_workers / n_configurations)
     k_balance = math.ceil(tasks_per_worker * n_workers / n_configurations)
@@ -249,7 +275,7 @@ class LokyBackend(Backend):
 
     def __init__(self, jobs: int, retries: int = 2) -> None:
         if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 2:
-            raise ValueError(f"jobs = {jobs!r}; the loky backend needs an integer >= 2")
+            raise UserError(f"jobs = {jobs!r}; the loky backend needs an integer >= 2")
         self.jobs = jobs
         self.retries = retries
         self.reruns = 0
@@ -272,6 +298,19 @@ class LokyBackend(Backend):
                     raise
                 self.reruns += 1
         raise AssertionError("unreachable")  # pragma: no cover
+
+    def close(self) -> None:
+        """Stop the pool's worker processes, so that no run leaves one behind.
+
+        joblib keeps loky's pool alive for reuse after a ``Parallel`` call; an interrupted
+        or finished run must not leave those processes running (they would outlive a
+        Ctrl-C by minutes, or be orphaned by a second one).
+        """
+        from joblib.externals.loky import reusable_executor
+
+        executor = getattr(reusable_executor, "_executor", None)
+        if executor is not None:
+            executor.shutdown(wait=True, kill_workers=True)
 
     def describe(self) -> dict[str, Any]:
         return {

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from pedopt import __version__, plotting
+from pedopt.errors import UserError
 from pedopt.injury import CRITERION, PAPER_SOURCE, read_injury
 from pedopt.io import atomic_write_text
 from pedopt.rundir import PARETO, REPORT, RunData, open_run
@@ -673,7 +674,7 @@ def write_report(
         run = open_run(run, corridor_dir=corridor_dir, study_file=study_file)
     path = Path(out) if out is not None else run.dir / REPORT_NAME
     if path.suffix.lower() not in (".html", ".htm"):
-        raise ValueError(f"report output {path}; expected a file name ending in .html")
+        raise UserError(f"report output {path}; expected a file name ending in .html")
     return atomic_write_text(path, build_report(run))
 
 

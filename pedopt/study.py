@@ -19,7 +19,8 @@ import numpy as np
 from pedopt.config import config_dir, load_toml
 from pedopt.corridors import Corridor, default_corridor_dir, load_corridor
 from pedopt.errors import UserError
-from pedopt.model.segment import ModelFileError, SegmentModel, check_fields, load_segment
+from pedopt.fields import ModelFileError, check_fields
+from pedopt.model.segment import SegmentModel, load_segment
 from pedopt.model.space import ParameterSpace
 from pedopt.sim.rig import Rig, RigSpec, build_rig, load_rig_spec
 from pedopt.sim.types import SimOptions

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from pedopt.config import load_toml
+from pedopt.errors import UserError
 from pedopt.io import atomic_write_text
 from pedopt.model.segment import load_segment
 from pedopt.model.space import ParameterSpace
@@ -66,7 +67,7 @@ def known_curve(
     variables: dict[str, Any] = load_toml(design_file)
     missing = [n for n in space.names if n not in variables]
     if missing:
-        raise ValueError(f"{design_file}: lacks {', '.join(missing)}")
+        raise UserError(f"{design_file}: lacks {', '.join(missing)}")
     x = np.array([[float(variables[n]) for n in space.names]])
     rig = build_rig(model, load_rig_spec(rig_file), configuration="known", location=location)
     res = simulate(rig, space.decode(x), SimOptions(travel=travel_m, output_interval=1e-4))

@@ -12,7 +12,13 @@ import sys
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parent.parent / "pedopt"
-GROUND_FLOOR = ("pedopt.errors", "pedopt.vocab", "pedopt.checks", "pedopt.sim.jitcache")
+GROUND_FLOOR = (
+    "pedopt.errors",
+    "pedopt.vocab",
+    "pedopt.checks",
+    "pedopt.fields",
+    "pedopt.sim.jitcache",
+)
 
 
 def modules() -> dict[str, Path]:
@@ -95,10 +101,12 @@ def test_the_cycle_check_can_fail():
     assert cycles(g) == [["a", "b", "c"]]
 
 
-def test_ground_floor_imports_nothing_of_pedopt():
+def test_ground_floor_imports_nothing_of_pedopt_but_the_ground_floor():
     g = graph()
     for name in GROUND_FLOOR:
-        assert g[name] == set(), (name, g[name])
+        assert g[name] <= set(GROUND_FLOOR), (name, g[name] - set(GROUND_FLOOR))
+    # the errors sit at the very bottom: every other module may raise them
+    assert g["pedopt.errors"] == set()
 
 
 def test_no_domain_module_touches_argparse():

@@ -13,11 +13,18 @@ import errno
 import importlib
 import os
 import sys
+import traceback
 from collections.abc import Sequence
 from typing import NoReturn
 
 from pedopt import __version__
-from pedopt.errors import EXIT_INTERRUPTED, EXIT_USER_ERROR, RunInterrupted, UserError
+from pedopt.errors import (
+    EXIT_BUG,
+    EXIT_INTERRUPTED,
+    EXIT_USER_ERROR,
+    RunInterrupted,
+    UserError,
+)
 
 COMMANDS: tuple[tuple[str, str], ...] = (
     ("model", "inspect the segment models and their rigs"),
@@ -50,7 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="pedopt",
         description="Calibrate multi-body pedestrian leg and thigh models against "
         "dynamic bending corridors (after Kerrigan et al.).",
-        epilog="Exit status: 0 ok, 2 bad input, 130 interrupted (Ctrl-C or SIGTERM).",
+        epilog="Exit status: 0 ok, 2 bad input, 70 internal error (a bug: please report it "
+        "with its traceback), 130 interrupted (Ctrl-C or SIGTERM). PEDOPT_TRACEBACK=1 shows "
+        "the traceback of a bad-input error too.",
     )
     parser.add_argument("--version", action="version", version=f"pedopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -80,14 +89,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the reader went away (``pedopt ... | head``): stop quietly, as Unix tools do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (UserError, ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
-        print(f"pedopt: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_USER_ERROR
+    except (UserError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
+        return _user_error(exc)
     except OSError as exc:
         if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM):
-            print(f"pedopt: error: {_one_line(exc)}", file=sys.stderr)
-            return EXIT_USER_ERROR
-        raise
+            return _user_error(exc)
+        return _bug(exc)
+    except Exception as exc:  # noqa: BLE001 - anything else is pedopt's fault, shown as such
+        return _bug(exc)
+
+
+def _user_error(exc: BaseException) -> int:
+    if os.environ.get("PEDOPT_TRACEBACK", "") not in ("", "0"):
+        traceback.print_exception(exc, file=sys.stderr)
+    print(f"pedopt: error: {_one_line(exc)}", file=sys.stderr)
+    return EXIT_USER_ERROR
+
+
+def _bug(exc: BaseException) -> int:
+    traceback.print_exception(exc, file=sys.stderr)
+    print(
+        f"pedopt: internal error (a bug in pedopt {__version__}, not your input): "
+        f"{exc.__class__.__name__}: {_one_line(exc)}; please report it with the traceback above",
+        file=sys.stderr,
+    )
+    return EXIT_BUG
 
 
 if __name__ == "__main__":

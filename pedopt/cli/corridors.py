@@ -435,9 +435,7 @@ def _build(args: argparse.Namespace) -> int:
     if args.columns:
         parts = [p.strip() for p in args.columns.split(",")]
         if len(parts) != 2 or not all(parts):
-            raise ValueError(
-                f"--columns {args.columns!r}; expected two names, e.g. time_ms,force_N"
-            )
+            raise UserError(f"--columns {args.columns!r}; expected two names, e.g. time_ms,force_N")
         columns = (parts[0], parts[1])
     method = Method(
         args.method,

@@ -12,7 +12,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pedopt.cli import add_study_arguments, study_target
-from pedopt.cli.common import announce_compile, positive_int, scheduler_argument, shown
+from pedopt.cli.common import (
+    announce_compile,
+    positive_int,
+    scheduler_argument,
+    shown,
+    sigterm_as_ctrl_c,
+)
 from pedopt.errors import RunInterrupted, UserError
 
 if TYPE_CHECKING:
@@ -86,7 +92,8 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--force",
         action="store_true",
         help="with --resume of a finished run: rewrite its outputs from the checkpoint "
-        "(the search is not run again)",
+        "(the search is not run again); with --resume of a run whose checkpoint is gone: "
+        "start it again in place",
     )
     parser.add_argument(
         "--jobs", type=positive_int, default=1, help="local worker processes (joblib)"
@@ -178,10 +185,21 @@ def _finished(args: argparse.Namespace, run_dir: Path, stop_reason: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    # SIGTERM is Ctrl-C from the first line: one arriving before the run's own handler is
+    # installed (while the study loads, or right after the "resuming" line) must not end
+    # the process without pedopt's message
+    with sigterm_as_ctrl_c():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from pedopt.optimise.driver import Progress, execute, start_run
 
     if args.force and args.resume is None:
-        raise UserError("--force applies to --resume RUN_DIR of a finished run; give --resume")
+        raise UserError(
+            "--force applies to --resume RUN_DIR (a finished run, or one whose checkpoint is "
+            "gone); give --resume"
+        )
     if args.out is not None and args.resume is not None:
         raise UserError(
             f"--out {args.out} with --resume {args.resume}: give one (a resumed run stays in "
@@ -199,6 +217,7 @@ def run(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         connect_timeout=args.connect_timeout,
         progress=progress,
+        force=args.force,
     )
     if run_.finished and not args.force:
         return _finished(args, run_.dir, run_.stop_reason)
@@ -209,15 +228,16 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     print(f"pedopt: {run_.study.describe()}", file=sys.stderr)
-    if args.resume is not None:
-        print(f"pedopt: {run_.resume_point()}", file=sys.stderr)
-    announce_compile(settings.simulation.engine)
     try:
+        if args.resume is not None:
+            print(f"pedopt: {run_.resume_point()}", file=sys.stderr)
+        announce_compile(settings.simulation.engine)
         result = execute(run_)
         _summary(run_, result)
         if not args.no_report:
             _injury_and_report(run_.dir, args.corridors)
     except (RunInterrupted, KeyboardInterrupt) as exc:
+        run_.evaluator.close()  # stopped before execute could: its workers go too
         if run_.finished:  # stopped in the final tables or the report: only the report is left
             report = f"pedopt report {shown(run_.dir)}" + (
                 f" --corridors {args.corridors}" if args.corridors else ""

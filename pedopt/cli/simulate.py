@@ -38,7 +38,8 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--cfc",
         type=float,
         default=180.0,
-        help="also draw the SAE J211 CFC-filtered moment (0: raw only; default 180)",
+        help="also draw the SAE J211 CFC-filtered moment: 60, 180, 600 or 1000 (0: raw "
+        "only; default 180)",
     )
     parser.add_argument("--corridors", help="corridor folder (default: the shipped corridors/)")
     parser.set_defaults(func=run)
@@ -55,7 +56,7 @@ def _check_number(value: float | None, option: str, ok: bool, expected: str) -> 
 
 def check_options(args: argparse.Namespace) -> None:
     """Refuse bad numeric options and unwritable outputs by their command-line names."""
-    from pedopt.filters import cfc_coefficients
+    from pedopt.filters import cfc_coefficients, check_cfc
     from pedopt.io import check_writable
 
     _check_number(
@@ -71,12 +72,7 @@ def check_options(args: argparse.Namespace) -> None:
             math.isfinite(args.speed) and args.speed > 0,
             "a positive ram speed in m/s",
         )
-    _check_number(
-        args.cfc,
-        "--cfc",
-        math.isfinite(args.cfc) and args.cfc >= 0,
-        "a channel frequency class >= 0 (0: raw moment only)",
-    )
+    check_cfc(args.cfc, "--cfc")
     if args.cfc > 0:
         highest = 1.0 / (4.0 * 2.0775 * HISTORY_INTERVAL_S)
         try:

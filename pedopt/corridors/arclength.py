@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from pedopt.errors import UserError
+
 DEFAULT_N_POINTS = 200
 DEFAULT_N_CONTROLS = 3
 DEFAULT_PENALTY = 0.1
@@ -81,7 +83,7 @@ def normalisation(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[floa
     y_hi = np.mean([np.max(y) for _, y in curves])
     rx, ry = float(x_hi - x_lo), float(y_hi - y_lo)
     if not (rx > 0 and ry > 0):
-        raise ValueError(
+        raise UserError(
             f"the curves' mean x range ({rx:g}) and mean y range ({ry:g}) must be positive"
         )
     return rx, ry
@@ -96,7 +98,7 @@ def arc_parameter(
     s = np.concatenate(([0.0], np.cumsum(seg)))
     total = s[-1]
     if not total > 0:
-        raise ValueError("a curve has zero length; expected at least two distinct points")
+        raise UserError("a curve has zero length; expected at least two distinct points")
     keep = np.concatenate(([True], seg > 0))
     return s[keep] / total, x[keep], y[keep]
 
@@ -249,13 +251,13 @@ def arclength_corridor(
 ) -> ArcLengthResult:
     """Characteristic average, SDs and ellipse envelope of ``curves`` [(x, y), ...]."""
     if len(curves) < 2:
-        raise ValueError(f"{len(curves)} curve(s); expected at least 2 for a spread")
+        raise UserError(f"{len(curves)} curve(s); expected at least 2 for a spread")
     if not (isinstance(n_points, int) and n_points >= 10):
-        raise ValueError(f"n_points = {n_points!r}; expected an integer >= 10")
+        raise UserError(f"n_points = {n_points!r}; expected an integer >= 10")
     if not k > 0:
-        raise ValueError(f"k = {k!r}; expected > 0 standard deviations")
+        raise UserError(f"k = {k!r}; expected > 0 standard deviations")
     if not min_width >= 0:
-        raise ValueError(f"min_width = {min_width!r}; expected >= 0 (fraction of the range)")
+        raise UserError(f"min_width = {min_width!r}; expected >= 0 (fraction of the range)")
     ranges = normalisation(curves)
     s = np.linspace(0.0, 1.0, n_points)
     pairs = [resample(x, y, ranges, n_points) for x, y in curves]

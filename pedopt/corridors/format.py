@@ -53,6 +53,7 @@ from pedopt.corridors.units import (
     DEFAULT_ABSCISSA,
     DEFAULT_QUANTITY,
     QUANTITIES,
+    check_plausible,
     value_columns,
     x_column,
 )
@@ -753,6 +754,10 @@ def load_corridor(csv_path: str | os.PathLike[str]) -> Corridor:
         else f" (moment vs deflection: {toml_path.name} has no quantity/abscissa keys)"
     )
     arrays = _parse_csv_text(csv_path.read_text(encoding="utf-8"), str(csv_path), columns, note)
+    # the units first: a corridor in metres breaks every later rule, for that one reason
+    check_plausible(
+        csv_path, arrays[columns[0]], arrays[columns[1]], quantity, abscissa, stored=True
+    )
     _check_cross(str(toml_path), meta, arrays[columns[0]])
     return Corridor(
         name=meta["configuration"],

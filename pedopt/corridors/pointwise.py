@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pedopt.corridors.arclength import loading_part
+from pedopt.errors import UserError
 
 EXTENTS: tuple[str, ...] = ("shared", "all")
 DEFAULT_N_POINTS = 200
@@ -57,22 +58,22 @@ def pointwise_corridor(
 ) -> PointwiseResult:
     """Mean +- k SD of ``curves`` [(x, y), ...] on a common x grid (see the module docstring)."""
     if extent not in EXTENTS:
-        raise ValueError(f"extent '{extent}'; expected one of {', '.join(EXTENTS)}")
+        raise UserError(f"extent '{extent}'; expected one of {', '.join(EXTENTS)}")
     if not (isinstance(min_curves, int) and min_curves >= 2):
-        raise ValueError(f"min_curves = {min_curves!r}; expected an integer >= 2 (for an SD)")
+        raise UserError(f"min_curves = {min_curves!r}; expected an integer >= 2 (for an SD)")
     if len(curves) < min_curves:
-        raise ValueError(f"{len(curves)} curve(s); expected at least {min_curves}")
+        raise UserError(f"{len(curves)} curve(s); expected at least {min_curves}")
     if not (isinstance(n_points, int) and n_points >= 3):
-        raise ValueError(f"n_points = {n_points!r}; expected an integer >= 3")
+        raise UserError(f"n_points = {n_points!r}; expected an integer >= 3")
     if not k > 0:
-        raise ValueError(f"k = {k!r}; expected > 0 standard deviations")
+        raise UserError(f"k = {k!r}; expected > 0 standard deviations")
     parts = [loading_curve(x, y) for x, y in curves]
     truncated = [i for i, (_, _, cut) in enumerate(parts) if cut]
     start = max(0.0, max(float(x[0]) for x, _, _ in parts))
     ends = sorted(float(x[-1]) for x, _, _ in parts)
     end = ends[0] if extent == "shared" else ends[-min_curves]
     if not end > start:
-        raise ValueError(
+        raise UserError(
             f"the curves share no x range: the latest start is {start:g}, the "
             f"{'earliest' if extent == 'shared' else f'{min_curves}th latest'} end {end:g}"
         )

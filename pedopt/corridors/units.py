@@ -95,15 +95,30 @@ def _factor_text(factor: float) -> str:
 
 
 def check_plausible(
-    path: str | os.PathLike[str], x: np.ndarray, y: np.ndarray, quantity: str, abscissa: str
+    path: str | os.PathLike[str],
+    x: np.ndarray,
+    y: np.ndarray,
+    quantity: str,
+    abscissa: str,
+    *,
+    stored: bool = False,
 ) -> None:
     """Refuse a curve whose x span or peak |y| is implausible for its kind, naming the fix.
 
     ``x`` and ``y`` are already multiplied by any user scale factors; the message names
     the file, the range found, the likely unit mistake and the ``--x-scale``/``--y-scale``
-    that fixes it.
+    that fixes it (``stored``: a corridor file, whose columns are to be converted).
     """
     name = Path(path).name
+
+    def fix(option: str, factor: float) -> str:
+        if stored:  # a corridor file: its columns are in the stated units already
+            return (
+                f"multiply that column by {_factor_text(factor)}, or import the curves again "
+                f"with {option} {_factor_text(factor)}"
+            )
+        return f"use {option} {_factor_text(factor)} (for {name})"
+
     x_unit, y_unit = ABSCISSAE[abscissa], QUANTITIES[quantity]
     lo, hi = PLAUSIBLE_SPAN[abscissa]
     span = float(np.max(x) - np.min(x))
@@ -114,7 +129,7 @@ def check_plausible(
         raise UserError(
             f"{path}: x spans {float(np.min(x)):.6g}-{float(np.max(x)):.6g} ({span:.3g} "
             f"{x_unit}); expected {abscissa} in {x_unit} spanning {lo:g}-{hi:g} {x_unit}: "
-            f"{looks}; use --x-scale {_factor_text(factor)} (for {name})"
+            f"{looks}; {fix('--x-scale', factor)}"
         )
     lo, hi = PLAUSIBLE_PEAK[quantity]
     peak = float(np.max(np.abs(y)))
@@ -126,8 +141,7 @@ def check_plausible(
         looks = f"looks like {guess}" if guess else "looks like another unit"
         raise UserError(
             f"{path}: peak |y| is {peak:.6g} {y_unit}; expected a {quantity} in {y_unit} "
-            f"peaking at {lo:g}-{hi:g} {y_unit}: {looks}; use --y-scale "
-            f"{_factor_text(factor)} (for {name})"
+            f"peaking at {lo:g}-{hi:g} {y_unit}: {looks}; {fix('--y-scale', factor)}"
         )
 
 

@@ -16,11 +16,28 @@ from typing import Any
 import numpy as np
 
 from pedopt.config import config_dir, load_toml
-from pedopt.errors import UserError
+from pedopt.fields import (
+    MM,
+    ModelFileError,
+    check_fields,
+    choice,
+    length_mm,
+    lengths_mm,
+    number,
+    vector,
+)
 from pedopt.vocab import SEGMENTS
 
-MM = 1e-3
 MIN_SECTIONS, MAX_SECTIONS = 2, 8
+# Plausibility limits: a file outside them is far more likely in the wrong unit than a real
+# limb. The widest human long-bone sections (a whole femur, 0.5 m, about 4 kg with soft
+# tissue) sit well inside each; a two-metre specimen or a 30 kg section would be no limb.
+MAX_SECTION_MASS_KG = 30.0
+MAX_INERTIA_KGM2 = 1.0
+MAX_COORDINATE_MM = 2000.0  # any model-frame coordinate, from the hip joint centre
+MAX_CG_OFFSET_MM = 100.0  # a section's CG from its bone line (Table 1: at most ~15 mm)
+SURFACE_OFFSET_MM = (2.0, 150.0)  # skin surface from the bone line (shipped: 27-78 mm; 0 allowed)
+FACET_SIZE_MM = (0.5, 200.0)  # a contact facet's width or length
 BENDING_PLANES: dict[str, dict[str, Any]] = {
     # rig coordinates (u, w): u along the specimen (model +Z), w in the loading direction
     "latero-medial": {"w_axis": 1, "w_sign": -1.0, "inertia": 0, "about": "X"},
@@ -28,57 +45,6 @@ BENDING_PLANES: dict[str, dict[str, Any]] = {
 }
 """Bending plane -> which model axis the load runs along (LM: -Y, the ram on the lateral
 side moving medially; AP: -X, anterior to posterior) and which principal inertia turns."""
-
-
-class ModelFileError(UserError):
-    """A model, rig or study file breaks a rule: ``<file>: <field>: <rule>``."""
-
-    def __init__(self, path: str | Path, where: str, rule: str) -> None:
-        self.path, self.where, self.rule = str(path), where, rule
-        super().__init__(f"{path}: {where}: {rule}" if where else f"{path}: {rule}")
-
-
-def check_fields(
-    table: Any, path: Path | str, where: str, required: list[str], optional: list[str] = ()
-) -> dict[str, Any]:
-    """``table`` as a dict with every required field and no unknown one, else an error."""
-    if not isinstance(table, dict):
-        raise ModelFileError(path, where, f"expected a table, got {type(table).__name__}")
-    missing = [k for k in required if k not in table]
-    if missing:
-        raise ModelFileError(path, where, f"missing field(s) {', '.join(missing)}")
-    unknown = sorted(set(table) - set(required) - set(optional))
-    if unknown:
-        raise ModelFileError(
-            path,
-            where,
-            f"unknown field(s) {', '.join(unknown)}; expected "
-            f"{', '.join(sorted(set(required) | set(optional)))}",
-        )
-    return table
-
-
-def number(value: Any, path: Path | str, where: str, *, positive: bool = False) -> float:
-    """A finite number (and > 0 when ``positive``), else an error naming the field."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ModelFileError(path, where, f"{value!r} is not a number")
-    v = float(value)
-    if not np.isfinite(v) or (positive and not v > 0):
-        raise ModelFileError(
-            path, where, f"{v:g} is invalid; expected a finite number{' > 0' if positive else ''}"
-        )
-    return v
-
-
-def vector(value: Any, n: int, path: Path | str, where: str) -> np.ndarray:
-    """``n`` finite numbers, else an error naming the field."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        arr = np.empty(0)
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ModelFileError(path, where, f"expected {n} finite numbers, got {value!r}")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -245,8 +211,17 @@ class SegmentModel:
         }
 
 
-_TOP = ["segment", "sections", "landmarks", "joints", "surface", "restraints", "bounds"]
-_TOP_OPTIONAL = ["bending_plane", "skin", "table4", "description", "extends"]
+_TOP = [
+    "segment",
+    "bending_plane",
+    "sections",
+    "landmarks",
+    "joints",
+    "surface",
+    "restraints",
+    "bounds",
+]
+_TOP_OPTIONAL = ["skin", "table4", "description", "extends"]
 _BOUNDS = ["angle_increment_rad", "moment_increment_Nm", "damping_Nms"]
 _SKIN_BOUNDS = ["skin_penetration_1_m", "skin_stress_1_Pa"]
 
@@ -300,13 +275,23 @@ def _sections(raw: dict[str, Any], path: Path) -> tuple[Section, ...]:
         inertia = vector(s["inertia_kgm2"], 3, path, f"{where}.inertia_kgm2")
         if np.any(inertia <= 0):
             raise ModelFileError(path, f"{where}.inertia_kgm2", "expected three values > 0")
-        out.append(
-            Section(
-                str(s["name"]),
-                number(s["mass_kg"], path, f"{where}.mass_kg", positive=True),
-                inertia,
-                vector(s["cg_mm"], 3, path, f"{where}.cg_mm") * MM,
+        if np.any(inertia > MAX_INERTIA_KGM2):
+            raise ModelFileError(
+                path,
+                f"{where}.inertia_kgm2",
+                f"{inertia.tolist()} is implausible for a limb section; expected kg m^2, "
+                f"each at most {MAX_INERTIA_KGM2:g} (not g cm^2 or kg mm^2)",
             )
+        mass = number(s["mass_kg"], path, f"{where}.mass_kg", positive=True)
+        if mass > MAX_SECTION_MASS_KG:
+            raise ModelFileError(
+                path,
+                f"{where}.mass_kg",
+                f"{mass:g} kg is implausible for a limb section; expected at most "
+                f"{MAX_SECTION_MASS_KG:g} kg{' (it looks like grams)' if mass > 100 else ''}",
+            )
+        out.append(
+            Section(str(s["name"]), mass, inertia, _point_mm(s["cg_mm"], path, f"{where}.cg_mm"))
         )
     names = [s.name for s in out]
     if len(set(names)) != len(names):
@@ -337,11 +322,55 @@ def _joints(raw: dict[str, Any], path: Path, sections: tuple[Section, ...]) -> t
             Joint(
                 str(j["name"]),
                 (expected[0], expected[1]),
-                vector(j["position_mm"], 3, path, f"{where}.position_mm") * MM,
+                _point_mm(j["position_mm"], path, f"{where}.position_mm"),
                 float(np.radians(number(j.get("rotation_x_deg", 0.0), path, where))),
             )
         )
     return tuple(out)
+
+
+def _point_mm(value: Any, path: Path, where: str) -> np.ndarray:
+    """A position in the model frame, mm in the file (metres in the result)."""
+    point = vector(value, 3, path, where)
+    for i, v in enumerate(point):
+        length_mm(v, path, f"{where}[{i}]", 0.0, MAX_COORDINATE_MM, signed=True)
+    return point * MM
+
+
+def _check_cgs(path: Path, sections: tuple[Section, ...], line: np.ndarray) -> None:
+    """Each CG inside its own section: between its bounding points, near the bone line."""
+    for i, s in enumerate(sections):
+        a, b = line[i], line[i + 1]
+        axis = (b - a) / np.linalg.norm(b - a)
+        along = float(np.dot(s.cg_m - a, axis))
+        off = float(np.linalg.norm(s.cg_m - a - along * axis))
+        length = float(np.linalg.norm(b - a))
+        where = f"sections[{i}].cg_mm"
+        shown = ", ".join(f"{v / MM:g}" for v in s.cg_m)
+        bound = ["proximal centre", *[f"joint {k}" for k in range(len(sections) - 1)], "distal"]
+        if not 0.0 <= along <= length:
+            raise ModelFileError(
+                path,
+                where,
+                f"({shown}) mm lies outside section {s.name}, which runs from the "
+                f"{bound[i]} at Z {a[2] / MM:.1f} mm to the {bound[i + 1]} at Z "
+                f"{b[2] / MM:.1f} mm{_metres_hint(s.cg_m)}",
+            )
+        if off > MAX_CG_OFFSET_MM * MM:
+            raise ModelFileError(
+                path,
+                where,
+                f"({shown}) mm lies {off / MM:.0f} mm from the bone line of section {s.name}; "
+                f"expected at most {MAX_CG_OFFSET_MM:g} mm{_metres_hint(s.cg_m)}",
+            )
+
+
+def _metres_hint(point_m: np.ndarray) -> str:
+    return (
+        " (the values look like metres: positions in model files are in mm)"
+        if np.all(np.abs(point_m / MM) < 2.0)
+        else ""
+    )
 
 
 def _check_geometry(
@@ -352,15 +381,15 @@ def _check_geometry(
     dist: np.ndarray,
 ) -> None:
     """Sections in order along the specimen, each joint between its two sections' CGs."""
-    length_mm = float(np.linalg.norm(dist - prox)) / MM
-    if length_mm < 20.0:
-        hint = " (values look like metres: lengths in model files are in mm)" if length_mm else ""
+    specimen_mm = float(np.linalg.norm(dist - prox)) / MM
+    if specimen_mm < 20.0:
+        hint = " (values look like metres: lengths in model files are in mm)" if specimen_mm else ""
         raise ModelFileError(
-            path, "landmarks", f"specimen length {length_mm:.4g} mm is implausible{hint}"
+            path, "landmarks", f"specimen length {specimen_mm:.4g} mm is implausible{hint}"
         )
-    if length_mm > 2000.0:
+    if specimen_mm > 2000.0:
         raise ModelFileError(
-            path, "landmarks", f"specimen length {length_mm:.4g} mm is implausible (> 2 m)"
+            path, "landmarks", f"specimen length {specimen_mm:.4g} mm is implausible (> 2 m)"
         )
     z = [float(prox[2])] + [float(j.position_m[2]) for j in joints] + [float(dist[2])]
     if any(b <= a for a, b in zip(z, z[1:], strict=False)):
@@ -380,6 +409,7 @@ def _check_geometry(
                 f"(between the CGs of {sections[i].name} at {lo / MM:.1f} and "
                 f"{sections[i + 1].name} at {hi / MM:.1f} mm)",
             )
+    _check_cgs(path, sections, np.vstack([prox, *[j.position_m for j in joints], dist]))
 
 
 def load_segment(segment: str | Path, path: str | Path | None = None) -> SegmentModel:
@@ -397,11 +427,7 @@ def load_segment(segment: str | Path, path: str | Path | None = None) -> Segment
         raise ModelFileError(path, "segment", f"{name!r} is not a name")
     if expected is not None and name != expected:
         raise ModelFileError(path, "segment", f"is {name!r}, expected {expected!r}")
-    plane = raw.get("bending_plane", "latero-medial")
-    if plane not in BENDING_PLANES:
-        raise ModelFileError(
-            path, "bending_plane", f"{plane!r}; expected one of {', '.join(BENDING_PLANES)}"
-        )
+    plane = choice(raw["bending_plane"], tuple(BENDING_PLANES), path, "bending_plane")
     sections = _sections(raw, path)
     joints = _joints(raw, path, sections)
     lm = check_fields(
@@ -410,20 +436,24 @@ def load_segment(segment: str | Path, path: str | Path | None = None) -> Segment
         "landmarks",
         ["proximal", "distal", "proximal_centre_mm", "distal_centre_mm"],
     )
-    prox = vector(lm["proximal_centre_mm"], 3, path, "landmarks.proximal_centre_mm") * MM
-    dist = vector(lm["distal_centre_mm"], 3, path, "landmarks.distal_centre_mm") * MM
+    prox = _point_mm(lm["proximal_centre_mm"], path, "landmarks.proximal_centre_mm")
+    dist = _point_mm(lm["distal_centre_mm"], path, "landmarks.distal_centre_mm")
     _check_geometry(path, sections, joints, prox, dist)
 
     surf = check_fields(
         raw["surface"], path, "surface", ["offset_mm", "facet_width_mm", "facet_length_mm"]
     )
-    offset = vector(surf["offset_mm"], len(sections) + 1, path, "surface.offset_mm")
-    if np.any(offset < 0):
-        raise ModelFileError(path, "surface.offset_mm", "expected offsets >= 0 mm")
     surface = Surface(
-        offset * MM,
-        number(surf["facet_width_mm"], path, "surface.facet_width_mm", positive=True) * MM,
-        number(surf["facet_length_mm"], path, "surface.facet_length_mm", positive=True) * MM,
+        lengths_mm(
+            surf["offset_mm"],
+            len(sections) + 1,
+            path,
+            "surface.offset_mm",
+            *SURFACE_OFFSET_MM,
+            zero_ok=True,
+        ),
+        length_mm(surf["facet_width_mm"], path, "surface.facet_width_mm", *FACET_SIZE_MM),
+        length_mm(surf["facet_length_mm"], path, "surface.facet_length_mm", *FACET_SIZE_MM),
     )
 
     skin = None

@@ -255,10 +255,16 @@ class ParameterSpace:
                 f"design table lacks {len(missing)} {self.segment} variable "
                 f"column(s): {', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}"
             )
-        try:
-            X = frame[self.names].to_numpy(dtype=float)
-        except ValueError as exc:
-            raise UserError(f"design table has a non-numeric variable value: {exc}") from exc
+        for name in self.names:
+            numeric = pd.to_numeric(frame[name], errors="coerce")
+            bad = numeric.isna() & frame[name].notna()
+            if bad.any():
+                row = int(np.flatnonzero(bad.to_numpy())[0])
+                raise UserError(
+                    f"design table: column {name!r}, row {row + 1} holds "
+                    f"{frame[name].iloc[row]!r}; expected a number"
+                )
+        X = frame[self.names].apply(pd.to_numeric).to_numpy(dtype=float)
         return self.check(X, check_bounds=check_bounds)
 
     def table4(self) -> np.ndarray:

@@ -12,10 +12,12 @@ import io
 import json
 import pickle
 import platform
+import shutil
 import signal
 import subprocess
 import threading
 import time
+import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -170,6 +172,7 @@ class Run:
         self.stage = "doe"
         self.stop_reason = ""
         self.interrupts = _Interrupts()
+        self._checkpointed = ""  # the last checkpoint, in words (see where)
         self._session_start = time.perf_counter()
 
     @property
@@ -193,7 +196,14 @@ class Run:
         return f"resuming the DOE at batch {len(self.doe_state.q2_history)} ({n} evaluations)"
 
     def where(self) -> str:
-        """The last checkpoint, in words (for the interruption message)."""
+        """The last checkpoint, in words (for the interruption message).
+
+        Taken when that checkpoint was written or read: a second Ctrl-C stops in the
+        middle of a generation, whose evaluations so far are not in it.
+        """
+        return self._checkpointed or "the start (no evaluation checkpointed yet)"
+
+    def _state_in_words(self) -> str:
         n = self.evaluator.n_evaluated
         if self.stage == "nsga2" and self.history:
             return f"generation {self.generation} ({n} evaluations)"
@@ -268,6 +278,7 @@ class Run:
             raise
         finally:
             self.interrupts.writing = False
+        self._checkpointed = self._state_in_words()
         self.timings["io_s"] += time.perf_counter() - t0
 
     def _stop_if_asked(self) -> None:
@@ -326,34 +337,39 @@ class Run:
         return left + max(generations, 0) * per_generation
 
     def load_checkpoint(self) -> None:
-        state = json.loads((self.ckpt / "state.json").read_text())
-        self.stage = state["stage"]
-        self.history = state["history"]
-        self.timings = state["timings"]
-        self.stop_reason = state["stop_reason"]
+        state = _read_checkpoint_file(self.ckpt / "state.json", lambda p: json.loads(p.read_text()))
+        try:
+            self.stage = state["stage"]
+            self.history = state["history"]
+            self.timings = state["timings"]
+            self.stop_reason = state["stop_reason"]
+        except (KeyError, TypeError) as exc:
+            raise _damaged(self.ckpt / "state.json", f"no entry {exc}") from None
         # checkpoints written before the per-save files hold every row in one file
         self._chunks = state.get("evaluation_files", [["evaluations.npz", 0, None]])
         for name, start, _ in self._chunks:
-            data = np.load(self.ckpt / name, allow_pickle=False)
+            data = _read_checkpoint_file(self.ckpt / name, _evaluation_chunk)
             if start != len(self.evaluator.log_X):
                 raise UserError(
                     f"{self.ckpt / name} starts at row {start} but {len(self.evaluator.log_X)} "
                     "rows came before it; expected the checkpoint's files to follow each other"
                 )
-            columns = [str(c) for c in data["metric_columns"]]
-            metrics = pd.DataFrame(data["metrics"], columns=columns)
-            self.evaluator.preload(data["X"], data["F"], metrics)
+            self.evaluator.preload(*data)
         self._chunks = [
             [name, start, len(self.evaluator.log_X) if stop is None else stop]
             for name, start, stop in self._chunks
         ]
         if (self.ckpt / "doe_state.json").exists():
-            self.doe_state = DOEState.from_dict(
-                json.loads((self.ckpt / "doe_state.json").read_text())
+            self.doe_state = _read_checkpoint_file(
+                self.ckpt / "doe_state.json",
+                lambda p: DOEState.from_dict(json.loads(p.read_text())),
             )
         if (self.ckpt / "algorithm.pkl").exists():
-            self.algorithm = pickle.loads((self.ckpt / "algorithm.pkl").read_bytes())
+            self.algorithm = _read_checkpoint_file(
+                self.ckpt / "algorithm.pkl", lambda p: pickle.loads(p.read_bytes())
+            )
             self.algorithm.problem = self.problem
+        self._checkpointed = self._state_in_words()
 
     # ---------------------------------------------------------------- stages
     def run_doe_stage(self) -> None:
@@ -500,25 +516,90 @@ def _open_resumed(
     segment: str,
     config: dict[str, Any],
     make_run: Callable[[Path], Run],
+    force: bool = False,
 ) -> Run:
     if not (run_dir / CONFIG).is_file():
         raise FileNotFoundError(f"{run_dir} is not a pedopt run directory (no config.toml)")
     stored = absolute_paths(load_toml(run_dir / CONFIG))
     if stored.get("segment") != segment:
-        raise ValueError(
+        raise UserError(
             f"{run_dir} is a {stored.get('segment')!r} run; cannot resume it as "
             f"a {segment!r} optimisation"
         )
     changes = config_differences(stored, json.loads(json.dumps(config)))
     if changes:
-        raise ValueError(
+        raise UserError(
             f"refusing to resume {run_dir}: the configuration changed: " + "; ".join(changes[:8])
         )
     check_writable(run_dir, option="--resume", folder=True)
+    missing = _missing_checkpoint(run_dir)
+    if missing is not None and not force:
+        raise UserError(
+            f"cannot resume {run_dir}: {missing}, so its progress is lost; to start it again "
+            f"in place add --force, or start a new run with --out"
+        )
     run = make_run(run_dir)
-    if (run_dir / CHECKPOINT / "state.json").exists():
+    if missing is not None:  # --force: start again in place, from an empty checkpoint
+        shutil.rmtree(run_dir / CHECKPOINT, ignore_errors=True)
+        (run_dir / CHECKPOINT).mkdir()
+    elif (run_dir / CHECKPOINT / "state.json").exists():
         run.load_checkpoint()
     return run
+
+
+def _evaluation_chunk(path: Path) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
+    with np.load(path, allow_pickle=False) as data:
+        columns = [str(c) for c in data["metric_columns"]]
+        return data["X"], data["F"], pd.DataFrame(data["metrics"], columns=columns)
+
+
+def _damaged(path: Path, what: str) -> UserError:
+    return UserError(
+        f"{path}: the checkpoint file is damaged or missing ({what}); the run cannot resume "
+        f"from it: restore the file, or start again in place with --resume {path.parent.parent} "
+        "--force (its results so far are lost), or in a new folder with --out"
+    )
+
+
+def _read_checkpoint_file(path: Path, read: Callable[[Path], Any]) -> Any:
+    """``read(path)``, with a damaged or missing file as one line naming it and what to do."""
+    try:
+        return read(path)
+    except FileNotFoundError:
+        raise _damaged(path, "the file is missing") from None
+    except (
+        OSError,
+        EOFError,
+        ValueError,  # JSONDecodeError, a torn npz
+        KeyError,
+        TypeError,
+        pickle.UnpicklingError,
+        zipfile.BadZipFile,
+        AttributeError,  # a pickle of classes this version does not have
+    ) as exc:
+        raise _damaged(
+            path, f"{exc.__class__.__name__}: {' '.join(str(exc).split())[:120]}"
+        ) from None
+
+
+def _missing_checkpoint(run_dir: Path) -> str | None:
+    """Why ``run_dir`` has made progress whose checkpoint is gone, or None if it made none.
+
+    A run directory gets its ``checkpoint/`` folder when it is created, so a run killed
+    before its first save has an empty one; a folder that is gone, or that holds files
+    but no ``state.json``, was deleted or damaged after the run had made progress.
+    """
+    ckpt = run_dir / CHECKPOINT
+    if (ckpt / "state.json").exists():
+        return None
+    if not ckpt.is_dir():
+        return f"its checkpoint folder {ckpt} is missing"
+    if any(ckpt.iterdir()):
+        return f"{ckpt / 'state.json'} is missing"
+    outputs = [n for n in (MANIFEST, "evaluations.csv", "pareto.csv") if (run_dir / n).exists()]
+    if outputs:
+        return f"it has outputs ({', '.join(outputs)}) but an empty checkpoint folder"
+    return None
 
 
 def _create(run_dir: Path, config: dict[str, Any]) -> None:
@@ -526,10 +607,11 @@ def _create(run_dir: Path, config: dict[str, Any]) -> None:
     created = not run_dir.exists()
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / CHECKPOINT).mkdir(exist_ok=True)  # its absence later means it was deleted
         atomic_write_text(run_dir / CONFIG, tomli_w.dumps(config))
     except BaseException:
-        if created and run_dir.is_dir() and not any(run_dir.iterdir()):
-            run_dir.rmdir()
+        if created and run_dir.is_dir():
+            shutil.rmtree(run_dir, ignore_errors=True)
         raise
 
 
@@ -544,6 +626,7 @@ def start_run(
     scheduler: str | None = None,
     connect_timeout: float = CONNECT_TIMEOUT_S,
     progress: Progress | None = None,
+    force: bool = False,
 ) -> Run:
     """Validate every input and start the backend; only then create (or reopen) the run.
 
@@ -558,6 +641,7 @@ def start_run(
     ``tcp://HOST:PORT``, given up on after ``connect_timeout`` seconds) evaluates on Dask
     instead of ``jobs`` local processes; it is not part of the run's configuration
     (results do not depend on it), so a run may be resumed on another backend.
+    ``force`` lets a resumed run whose checkpoint was deleted start again in place.
     """
     check_backend(jobs, scheduler, connect_timeout)
     study = load_study(
@@ -578,7 +662,7 @@ def start_run(
         )
 
     if resume is not None:
-        run = _open_resumed(Path(resume), segment, config, make_run)
+        run = _open_resumed(Path(resume), segment, config, make_run, force)
         if run.stage != "done":  # a finished search needs no workers to write outputs
             run.evaluator.start()
         return run

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from pedopt.corridors import Corridor
+from pedopt.errors import UserError
 from pedopt.model.space import ParameterSpace
 from pedopt.objectives import METRICS as METRICS  # re-exported for the driver
 from pedopt.objectives import ObjectiveSettings, combine, configuration_metrics, metric_names
@@ -114,7 +115,7 @@ class Evaluator:
         check_backend(self.jobs, self.scheduler, self.connect_timeout)
         cs = self.chunk_size
         if cs is not None and (isinstance(cs, bool) or not isinstance(cs, int) or cs < 1):
-            raise ValueError(f"chunk_size = {cs!r}; expected a positive integer or None (adaptive)")
+            raise UserError(f"chunk_size = {cs!r}; expected a positive integer or None (adaptive)")
 
     @property
     def n_evaluated(self) -> int:

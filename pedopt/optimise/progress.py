@@ -9,6 +9,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import IO
 
+from pedopt.errors import UserError
+
 PROGRESS_MODES = ("auto", "always", "never")
 PROGRESS_INTERVAL_S = 10.0
 
@@ -54,9 +56,9 @@ class Progress:
         if mode is False:
             mode = "never"
         if mode not in PROGRESS_MODES:
-            raise ValueError(f"progress = {mode!r}; expected one of {', '.join(PROGRESS_MODES)}")
+            raise UserError(f"progress = {mode!r}; expected one of {', '.join(PROGRESS_MODES)}")
         if not (math.isfinite(interval_s) and interval_s >= 0):
-            raise ValueError(f"progress interval = {interval_s:g} s; expected a number >= 0")
+            raise UserError(f"progress interval = {interval_s:g} s; expected a number >= 0")
         self.mode = mode
         self.interval_s = float(interval_s)
         self._stream = stream

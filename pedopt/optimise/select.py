@@ -6,6 +6,8 @@ import numpy as np
 from pymoo.indicators.hv import HV
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
+from pedopt.errors import UserError
+
 
 def pareto_indices(F: np.ndarray, penalty: float) -> np.ndarray:
     """Indices of the non-dominated rows of F, ignoring penalised (failed) designs.
@@ -65,6 +67,6 @@ def select(F_front: np.ndarray, rule: str, weights: tuple[float, float]) -> int:
         dist = np.abs(d[0] * (Fn[:, 1] - a[1]) - d[1] * (Fn[:, 0] - a[0])) / max(norm, 1e-300)
         score = -dist
     else:
-        raise ValueError(f"unknown selection rule {rule!r}; expected 'asf' or 'knee'")
+        raise UserError(f"unknown selection rule {rule!r}; expected 'asf' or 'knee'")
     order = np.lexsort((F[:, 0], score))
     return int(order[0])

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, fields
+from difflib import get_close_matches
 from pathlib import Path
-from typing import Any
+from typing import Any, get_type_hints
 
 from pedopt.config import config_dir, load_toml
+from pedopt.errors import UserError
 from pedopt.objectives import ObjectiveSettings
 
 
@@ -92,10 +94,10 @@ def _scalar(key: str, value: Any, where: str) -> int | float:
     """A top-level number of a profile, refused (not truncated) when of the wrong kind."""
     if _SCALARS[key] is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where}.{key} = {value!r}; expected an integer")
+            raise UserError(f"{where}.{key} = {value!r}; expected an integer")
         return value
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{where}.{key} = {value!r}; expected a number")
+        raise UserError(f"{where}.{key} = {value!r}; expected a number")
     return float(value)
 
 
@@ -105,28 +107,62 @@ def _scalar(key: str, value: Any, where: str) -> int | float:
 _ADDED_LATER: dict[str, tuple[str, ...]] = {"objectives": ("f1", "rating_points")}
 
 
+def _typed(value: Any, kind: Any, where: str) -> Any:
+    """``value`` as the declared type of its field, refused (never coerced) when of another kind.
+
+    The dataclass annotations are the schema: int, float, bool, str, or a pair of floats.
+    TOML already tells these apart, so ``"yes"`` is not a bool and ``2.5`` not an int.
+    """
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise UserError(f"{where} = {value!r}; expected true or false")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise UserError(f"{where} = {value!r}; expected an integer")
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise UserError(f"{where} = {value!r}; expected a number")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise UserError(f"{where} = {value!r}; expected a text value in quotes")
+        return value
+    # tuple[float, float]: the only other kind a settings field has
+    if not (
+        isinstance(value, list)
+        and len(value) == 2
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
+        raise UserError(f"{where} = {value!r}; expected a list of two numbers")
+    return (float(value[0]), float(value[1]))
+
+
 def _build(cls: type, table: dict[str, Any], where: str, optional: tuple[str, ...] = ()) -> Any:
     names = [f.name for f in fields(cls)]
     unknown = sorted(set(table) - set(names))
     missing = [n for n in names if n not in table and n not in optional]
     if unknown:
-        raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; expected {names}")
+        hints = [
+            f"{u!r} (did you mean {close[0]!r}?)"
+            if (close := get_close_matches(u, names, 1))
+            else repr(u)
+            for u in unknown
+        ]
+        raise UserError(f"{where}: unknown key(s) {', '.join(hints)}; expected {names}")
     if missing:
-        raise ValueError(f"{where}: missing key(s) {', '.join(missing)}")
-    values = {}
-    for f in fields(cls):
-        if f.name not in table:
-            continue  # an optional key: the dataclass default applies
-        v = table[f.name]
-        if f.name in ("hv_reference", "weights"):
-            if not (isinstance(v, list) and len(v) == 2):
-                raise ValueError(f"{where}.{f.name} = {v!r}; expected a list of two numbers")
-            v = (float(v[0]), float(v[1]))
-        values[f.name] = v
+        raise UserError(f"{where}: missing key(s) {', '.join(missing)}")
+    kinds = get_type_hints(cls)
+    values = {
+        f.name: _typed(table[f.name], kinds[f.name], f"{where}.{f.name}")
+        for f in fields(cls)
+        if f.name in table  # an optional key left out: the dataclass default applies
+    }
     try:
         return cls(**values)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: {exc}") from None
+        raise UserError(f"{where}: {exc}") from None
 
 
 def check_settings(s: OptimiseSettings) -> None:
@@ -169,13 +205,13 @@ def check_settings(s: OptimiseSettings) -> None:
     for ok, name, expected in rules:
         if not ok:
             value = _value_text(s, name)
-            raise ValueError(f"optimiser setting {name} = {value} is invalid; expected {expected}")
+            raise UserError(f"optimiser setting {name} = {value} is invalid; expected {expected}")
 
     if s.objectives.f1 == "iso18571":
         from pedopt import rating
 
         if not rating.available():
-            raise ValueError(
+            raise UserError(
                 "optimiser setting objectives.f1 = 'iso18571' needs the optional package "
                 "'objective-rating-metrics' (pip install 'pedopt[rating]'); expected it "
                 "installed, or f1 = 'nrms'"
@@ -203,16 +239,16 @@ def settings_from_dict(table: dict[str, Any], profile: str, where: str) -> Optim
     allowed = set(_SCALARS) | set(_SECTIONS)
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"{where}: unknown key(s) {', '.join(unknown)}; expected {', '.join(sorted(allowed))}"
         )
     missing = sorted(allowed - set(table))
     if missing:
-        raise ValueError(f"{where}: missing key(s) {', '.join(missing)}")
+        raise UserError(f"{where}: missing key(s) {', '.join(missing)}")
     kwargs: dict[str, Any] = {k: _scalar(k, table[k], where) for k in _SCALARS}
     for key, cls in _SECTIONS.items():
         if not isinstance(table[key], dict):
-            raise ValueError(f"{where}.{key}: expected a table")
+            raise UserError(f"{where}.{key}: expected a table")
         kwargs[key] = _build(cls, table[key], f"{where}.{key}", _ADDED_LATER.get(key, ()))
     settings = OptimiseSettings(profile=profile, **kwargs)
     check_settings(settings)
@@ -227,5 +263,5 @@ def load_settings(
     data = load_toml(path)
     if profile not in data:
         available = ", ".join(data) or "none (the file has no profile tables)"
-        raise ValueError(f"{path}: no profile {profile!r}; available: {available}")
+        raise UserError(f"{path}: no profile {profile!r}; available: {available}")
     return settings_from_dict(data[profile], profile, f"{path}: [{profile}]")

@@ -19,15 +19,16 @@ from typing import Any
 import numpy as np
 
 from pedopt.config import config_dir, load_toml
-from pedopt.model.segment import (
-    BENDING_PLANES,
+from pedopt.fields import (
     MM,
     ModelFileError,
-    SegmentModel,
     check_fields,
+    choice,
+    length_mm,
+    lengths_mm,
     number,
-    vector,
 )
+from pedopt.model.segment import BENDING_PLANES, SegmentModel
 from pedopt.vocab import LOCATIONS
 
 FACET_WINDOW_MARGIN_M = 0.015
@@ -40,6 +41,24 @@ LOADINGS = ("three_point", "four_point")
 QUANTITIES = ("moment", "force")
 FORCE_CHANNELS = ("impactor", "supports")
 MOMENT_SUPPORTS = ("mean", "proximal", "distal")
+
+# Plausible ranges of a bench rig's lengths (mm) and loads: a value outside is far more
+# likely in the wrong unit (metres, mm/s) than a real rig. Each is wide: long-bone bending
+# rigs span 100-500 mm (docs/literature-facts.md); rams and rollers are 5-100 mm in radius.
+INSET_MM = (1.0, 300.0)  # support axle from the specimen's end (0 allowed)
+SPAN_MM = (50.0, 1500.0)
+DROP_MM = (0.5, 200.0)  # axle below (+) or above (-) the bone line (0 allowed)
+ROLLER_RADIUS_MM = (1.0, 100.0)
+NOSE_RADIUS_MM = (1.0, 300.0)
+NOSE_SPACING_MM = (5.0, 1000.0)
+PAD_THICKNESS_MM = (0.5, 100.0)
+PAD_AREA_MM2 = (1.0, 1.0e6)
+STOP_GAP_MM = (0.01, 50.0)  # free axial travel before the stop (0 allowed)
+TRAVEL_MM = (0.5, 500.0)  # the impactor's total travel in a motion table
+SPEED_M_S = (1.0e-4, 30.0)  # quasi-static to the fastest drop-tower tests
+MAX_CUP_MASS_KG = 20.0
+MAX_CUP_INERTIA_KGM2 = 1.0
+MAX_GRAVITY_M_S2 = 20.0
 
 
 @dataclass(frozen=True)
@@ -300,12 +319,6 @@ def rig_path(name_or_path: str | Path) -> Path:
     return Path(name_or_path)
 
 
-def _choice(value: Any, options: tuple[str, ...], path: Path, where: str) -> str:
-    if value not in options:
-        raise ModelFileError(path, where, f"{value!r}; expected one of {', '.join(options)}")
-    return str(value)
-
-
 def _position(value: Any, path: Path) -> float | str:
     if isinstance(value, str):
         if value not in LOCATIONS and value != "corridor":
@@ -336,7 +349,15 @@ def _pad(table: Any, path: Path) -> dict[str, Any] | None:
     if "stress_Pa" in table:
         stress = np.asarray(table["stress_Pa"], dtype=float)
     elif "force_N" in table and "area_mm2" in table:
-        area = number(table["area_mm2"], path, "pad.area_mm2", positive=True) * MM * MM
+        area = number(table["area_mm2"], path, "pad.area_mm2", positive=True)
+        if not PAD_AREA_MM2[0] <= area <= PAD_AREA_MM2[1]:
+            raise ModelFileError(
+                path,
+                "pad.area_mm2",
+                f"{area:g} mm^2 is implausible; expected {PAD_AREA_MM2[0]:g} to "
+                f"{PAD_AREA_MM2[1]:g} mm^2",
+            )
+        area *= MM * MM
         stress = np.asarray(table["force_N"], dtype=float) / area
     else:
         raise ModelFileError(
@@ -348,7 +369,7 @@ def _pad(table: Any, path: Path) -> dict[str, Any] | None:
         raise ModelFileError(
             path, "pad", "expected increasing penetrations > 0 with non-decreasing loads >= 0"
         )
-    thickness = number(table["thickness_mm"], path, "pad.thickness_mm", positive=True) * MM
+    thickness = length_mm(table["thickness_mm"], path, "pad.thickness_mm", *PAD_THICKNESS_MM)
     if pen[-1] > thickness:
         raise ModelFileError(
             path, "pad.penetration_mm", "the table runs deeper than the pad is thick"
@@ -371,6 +392,14 @@ def _motion(table: Any, path: Path) -> tuple[float | None, tuple | None]:
     speed = result = None
     if "speed_m_s" in motion:
         speed = number(motion["speed_m_s"], path, "motion.speed_m_s", positive=True)
+        if not SPEED_M_S[0] <= speed <= SPEED_M_S[1]:
+            hint = " (it looks like mm/s: the speed is in m/s)" if speed > 100 else ""
+            raise ModelFileError(
+                path,
+                "motion.speed_m_s",
+                f"{speed:g} m/s is implausible; expected {SPEED_M_S[0]:g} to "
+                f"{SPEED_M_S[1]:g} m/s{hint}",
+            )
     else:
         arr = np.asarray(motion["table_ms_mm"], dtype=float)
         if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 2:
@@ -387,6 +416,7 @@ def _motion(table: Any, path: Path) -> tuple[float | None, tuple | None]:
             raise ModelFileError(
                 path, "motion.table_ms_mm", "the impactor must not move back (monotone travel)"
             )
+        length_mm(arr[-1, 1], path, "motion.table_ms_mm (the last travel)", *TRAVEL_MM)
         result = (tuple((arr[:, 0] * 1e-3).tolist()), tuple((arr[:, 1] * MM).tolist()))
     return speed, result
 
@@ -402,28 +432,37 @@ def rig_spec_from_dict(raw: dict[str, Any], path: Path) -> RigSpec:
     """Check a rig file's content; every rule broken names the file and the field."""
     check_fields(raw, path, "", _TOP, _TOP_OPTIONAL)
     sup = check_fields(raw["supports"], path, "supports", _SUPPORT_FIELDS, _SUPPORT_OPTIONAL)
-    kind = _choice(sup["kind"], SUPPORT_KINDS, path, "supports.kind")
+    kind = choice(sup["kind"], SUPPORT_KINDS, path, "supports.kind")
     if ("inset_mm" in sup) == ("span_mm" in sup):
         raise ModelFileError(path, "supports", "give exactly one of inset_mm or span_mm")
     inset = None
     span = None
     if "inset_mm" in sup:
-        v = vector(sup["inset_mm"], 2, path, "supports.inset_mm") * MM
-        if np.any(v < 0):
-            raise ModelFileError(path, "supports.inset_mm", "expected insets >= 0 mm")
+        v = lengths_mm(sup["inset_mm"], 2, path, "supports.inset_mm", *INSET_MM, zero_ok=True)
         inset = (float(v[0]), float(v[1]))
     else:
-        span = number(sup["span_mm"], path, "supports.span_mm", positive=True) * MM
+        span = length_mm(sup["span_mm"], path, "supports.span_mm", *SPAN_MM)
 
-    def opt(table: dict[str, Any], key: str, default: float, where: str) -> float:
-        v = number(table.get(key, default), path, f"{where}.{key}")
+    def opt(
+        table: dict[str, Any], key: str, default: float, where: str, most: float = np.inf
+    ) -> float:
+        name = f"{where}.{key}" if where else key
+        v = number(table.get(key, default), path, name)
         if v < 0:
-            raise ModelFileError(path, f"{where}.{key}", f"{v:g}; expected >= 0")
+            raise ModelFileError(path, name, f"{v:g}; expected >= 0")
+        if v > most:
+            raise ModelFileError(path, name, f"{v:g} is implausible; expected at most {most:g}")
         return v
 
-    roller_radius = opt(sup, "roller_radius_mm", 10.0 if kind == "rollers" else 0.0, "supports")
     if kind == "pivots" and "roller_radius_mm" in sup:
         raise ModelFileError(path, "supports.roller_radius_mm", "pivots have no rollers")
+    roller_radius_m = (
+        length_mm(
+            sup.get("roller_radius_mm", 10.0), path, "supports.roller_radius_mm", *ROLLER_RADIUS_MM
+        )
+        if kind == "rollers"
+        else 0.0
+    )
     loading = check_fields(
         raw["loading"],
         path,
@@ -431,18 +470,22 @@ def rig_spec_from_dict(raw: dict[str, Any], path: Path) -> RigSpec:
         ["kind", "position", "nose_radius_mm"],
         ["nose_spacing_mm", "source"],
     )
-    load_kind = _choice(loading["kind"], LOADINGS, path, "loading.kind")
-    spacing = opt(loading, "nose_spacing_mm", 0.0, "loading") * MM
+    load_kind = choice(loading["kind"], LOADINGS, path, "loading.kind")
+    spacing = (
+        length_mm(loading["nose_spacing_mm"], path, "loading.nose_spacing_mm", *NOSE_SPACING_MM)
+        if "nose_spacing_mm" in loading
+        else 0.0
+    )
     if load_kind == "four_point" and "nose_spacing_mm" not in loading:
         raise ModelFileError(path, "loading.nose_spacing_mm", "a four-point impactor needs it")
     if load_kind == "three_point" and "nose_spacing_mm" in loading:
         raise ModelFileError(path, "loading.nose_spacing_mm", "only four-point loading has it")
-    radius = number(loading["nose_radius_mm"], path, "loading.nose_radius_mm", positive=True)
-    if load_kind == "four_point" and spacing <= 2 * radius * MM:
+    radius_m = length_mm(loading["nose_radius_mm"], path, "loading.nose_radius_mm", *NOSE_RADIUS_MM)
+    if load_kind == "four_point" and spacing <= 2 * radius_m:
         raise ModelFileError(
             path,
             "loading.nose_spacing_mm",
-            f"{spacing / MM:g} mm; the noses ({radius:g} mm radius) would overlap",
+            f"{spacing / MM:g} mm; the noses ({radius_m / MM:g} mm radius) would overlap",
         )
     speed, table = _motion(raw["motion"], path)
     motion = raw["motion"]
@@ -466,10 +509,12 @@ def rig_spec_from_dict(raw: dict[str, Any], path: Path) -> RigSpec:
             stop, path, "axial_stop", ["support", "stiffness_N_m"], ["damping_Ns_m", "gap_mm"]
         )
         stop = {
-            "support": _choice(stop["support"], ("proximal", "distal"), path, "axial_stop"),
+            "support": choice(stop["support"], ("proximal", "distal"), path, "axial_stop"),
             "stiffness_N_m": number(stop["stiffness_N_m"], path, "axial_stop", positive=True),
             "damping_Ns_m": opt(stop, "damping_Ns_m", 0.0, "axial_stop"),
-            "gap_m": opt(stop, "gap_mm", 0.0, "axial_stop") * MM,
+            "gap_m": length_mm(
+                stop.get("gap_mm", 0.0), path, "axial_stop.gap_mm", *STOP_GAP_MM, zero_ok=True
+            ),
         }
     return RigSpec(
         name=str(raw.get("name", path.stem)),
@@ -477,24 +522,26 @@ def rig_spec_from_dict(raw: dict[str, Any], path: Path) -> RigSpec:
         support_kind=kind,
         inset_m=inset,
         span_m=span,
-        drop_m=number(sup["drop_mm"], path, "supports.drop_mm") * MM,
-        cup_mass_kg=opt(sup, "cup_mass_kg", 0.0, "supports"),
-        cup_inertia_kgm2=opt(sup, "cup_inertia_kgm2", 0.0, "supports"),
-        roller_radius_m=roller_radius * MM,
-        roller_mode=_choice(sup.get("roller", "rolling"), ROLLER_MODES, path, "supports.roller"),
+        drop_m=length_mm(
+            sup["drop_mm"], path, "supports.drop_mm", *DROP_MM, zero_ok=True, signed=True
+        ),
+        cup_mass_kg=opt(sup, "cup_mass_kg", 0.0, "supports", MAX_CUP_MASS_KG),
+        cup_inertia_kgm2=opt(sup, "cup_inertia_kgm2", 0.0, "supports", MAX_CUP_INERTIA_KGM2),
+        roller_radius_m=roller_radius_m,
+        roller_mode=choice(sup.get("roller", "rolling"), ROLLER_MODES, path, "supports.roller"),
         friction=opt(sup, "friction_coefficient", 0.05, "supports"),
         rolling_resistance=opt(sup, "rolling_resistance", 0.002, "supports"),
         friction_velocity=opt(sup, "friction_velocity_m_s", 1e-3, "supports") or 1e-3,
         normal_stiffness=opt(sup, "stiffness_N_m", 2.0e7, "supports"),
         normal_damping=opt(sup, "damping_Ns_m", 2000.0, "supports"),
-        bearing=_choice(sup.get("axial_bearing", "distal"), BEARINGS, path, "supports"),
+        bearing=choice(sup.get("axial_bearing", "distal"), BEARINGS, path, "supports"),
         pivot_stiffness=opt(sup, "pivot_stiffness_N_m", 2.0e7, "supports"),
         pivot_damping=opt(sup, "pivot_damping_Ns_m", 2000.0, "supports"),
         axial_stop=stop,
         loading=load_kind,
         position=_position(loading["position"], path),
         nose_spacing_m=spacing,
-        nose_radius_m=radius * MM,
+        nose_radius_m=radius_m,
         pad=_pad(raw.get("pad"), path),
         contact_friction=opt(contact, "friction_coefficient", 0.0, "contact"),
         grip_stiffness=opt(contact, "grip_stiffness_N_m", 0.0, "contact"),
@@ -502,14 +549,14 @@ def rig_spec_from_dict(raw: dict[str, Any], path: Path) -> RigSpec:
         speed_m_s=speed,
         motion_table=table,
         ramp_s=opt(motion, "ramp_ms", 0.0, "motion") * 1e-3,
-        quantity=_choice(meas.get("quantity", "moment"), QUANTITIES, path, "measurement"),
-        force_channel=_choice(
+        quantity=choice(meas.get("quantity", "moment"), QUANTITIES, path, "measurement"),
+        force_channel=choice(
             meas.get("force", "impactor"), FORCE_CHANNELS, path, "measurement.force"
         ),
-        moment_support=_choice(
+        moment_support=choice(
             meas.get("moment_support", "mean"), MOMENT_SUPPORTS, path, "measurement"
         ),
-        gravity=number(raw.get("gravity_m_s2", 9.81), path, "gravity_m_s2"),
+        gravity=opt(raw, "gravity_m_s2", 9.81, "", MAX_GRAVITY_M_S2),
         raw=raw,
     )
 

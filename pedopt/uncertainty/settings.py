@@ -170,7 +170,7 @@ def check_settings(s: UncertaintySettings) -> UncertaintySettings:
     ]
     for ok, name, expected in rules:
         if not ok:
-            raise ValueError(
+            raise UserError(
                 f"uncertainty setting {name} = {getattr(s, name)!r}; expected {expected}"
             )
     return s
@@ -179,11 +179,11 @@ def check_settings(s: UncertaintySettings) -> UncertaintySettings:
 def uncertainty_settings(profile: str, seed: int, **overrides: Any) -> UncertaintySettings:
     """The settings of ``profile`` ('quick' or 'default') with ``overrides`` (None ignored)."""
     if profile not in PROFILES:
-        raise ValueError(f"profile = {profile!r}; expected one of {', '.join(PROFILES)}")
+        raise UserError(f"profile = {profile!r}; expected one of {', '.join(PROFILES)}")
     known = {f.name for f in fields(UncertaintySettings)}
     unknown = sorted(set(overrides) - known)
     if unknown:
-        raise ValueError(f"unknown uncertainty setting(s) {', '.join(unknown)}")
+        raise UserError(f"unknown uncertainty setting(s) {', '.join(unknown)}")
     base = UncertaintySettings(profile=profile, seed=seed)
     values = PROFILES[profile] | {k: v for k, v in overrides.items() if v is not None}
     return check_settings(replace(base, **values))
