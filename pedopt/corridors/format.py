@@ -914,12 +914,12 @@ def synthetic_corridor(
     simulated known design for parameter-recovery tests.
     """
     if not band_fraction >= 0:
-        raise ValueError(f"band_fraction must be >= 0, got {band_fraction}")
+        raise UserError(f"band_fraction must be >= 0, got {band_fraction}")
     if name in KNOWN_CONFIGURATIONS and KNOWN_CONFIGURATIONS[name] != (
         template.segment,
         template.location,
     ):
-        raise ValueError(
+        raise UserError(
             f"synthetic corridor '{name}' needs a template of the same configuration, "
             f"got '{template.name}'"
         )
