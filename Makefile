@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNARGS ?=
 
-.PHONY: venv test lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
+.PHONY: venv test test-all lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
 
 venv: $(STAMP)
 
@@ -24,6 +24,12 @@ $(STAMP): pyproject.toml
 	@echo "installed pedopt into $(VENV)"
 
 test: $(STAMP)
+	$(BIN)/ruff check pedopt tests corridors tools
+	$(BIN)/ruff format --check pedopt tests corridors tools
+	$(BIN)/python -m pytest -m "not slow"
+
+# everything, the slow tier included (the longer physics and end-to-end checks)
+test-all: $(STAMP)
 	$(BIN)/ruff check pedopt tests corridors tools
 	$(BIN)/ruff format --check pedopt tests corridors tools
 	$(BIN)/python -m pytest

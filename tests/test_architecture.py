@@ -126,3 +126,27 @@ def test_help_imports_neither_pyplot_pandas_nor_the_simulator():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_no_test_reads_the_wall_clock_to_judge_speed():
+    """Speed belongs to ``pedopt bench``: a timed assertion fails on a busy machine and hides
+    the checks after it. A test may sleep (polling a subprocess) and may hand pedopt a
+    fake clock, but it reads no real clock."""
+    clocks = {"perf_counter", "monotonic", "time", "process_time", "perf_counter_ns"}
+    allowed = {
+        # the stopping rules' toy run stands in for a Run, whose session clock it must set
+        ("test_stopping.py", "perf_counter"),
+    }
+    found = []
+    for path in sorted(Path(__file__).parent.glob("test_*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and isinstance(node.func.value, ast.Name)
+                and node.func.value.id == "time"
+                and node.func.attr in clocks
+                and (path.name, node.func.attr) not in allowed
+            ):
+                found.append(f"{path.name}:{node.lineno} time.{node.func.attr}()")
+    assert not found, found

@@ -214,7 +214,7 @@ def test_progress_off_a_terminal_is_one_plain_line_per_interval():
     ]
     assert lines[1] == (
         "pedopt: NSGA-II generation 4 of at most 150, 800 evaluations, best f1 0.0512, "
-        "best f2 0.2500, elapsed 0:10, at most 1:15 left"
+        "best f2 0.2500, elapsed 0:10, about 1:15 left (estimate)"
     )
     assert "\r" not in stream.getvalue()
 
@@ -291,7 +291,7 @@ def test_a_run_reports_progress_with_estimates(tmp_path, quick):
     assert gens[-1].startswith("pedopt: NSGA-II generation 4 of at most 4, ")
     assert all("elapsed" in g and "left" in g and "best f1" in g for g in gens)
     # the estimate is an upper bound that reaches zero with the last generation
-    assert gens[-1].endswith("at most 0:00 left")
+    assert gens[-1].endswith("about 0:00 left (estimate)")
 
 
 # ---------------------------------------------------------------- interruption
@@ -317,11 +317,15 @@ def test_ctrl_c_stops_with_one_line_and_resumes_to_the_same_front(tmp_path, refe
         text=True,
     )
     try:
-        deadline = time.monotonic() + 120
-        while not (out / "checkpoint" / "state.json").exists():
+        # a hang guard (10 minutes), not a speed check: only a run that never checkpoints
+        # meets it, however busy the machine
+        for _ in range(12_000):
+            if (out / "checkpoint" / "state.json").exists():
+                break
             assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no checkpoint within 120 s"
             time.sleep(0.05)
+        else:
+            pytest.fail("the run wrote no checkpoint in 10 minutes (hung?)")
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=120)
     finally:

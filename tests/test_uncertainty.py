@@ -531,10 +531,9 @@ def _tables(folder: Path) -> dict[str, pd.DataFrame]:
 
 
 @pytest.fixture(scope="module")
-def cli_quick(quick_leg, tmp_path_factory) -> tuple[Path, float, subprocess.CompletedProcess]:
-    """`pedopt uncertainty RUN --profile quick` on a copy of the quick run, timed."""
+def cli_quick(quick_leg, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """`pedopt uncertainty RUN --profile quick` on a copy of the quick run."""
     run_dir = _copy_run(quick_leg, tmp_path_factory.mktemp("cli") / "leg")
-    t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "pedopt", "uncertainty", str(run_dir), "--profile", "quick"],
         capture_output=True,
@@ -542,16 +541,16 @@ def cli_quick(quick_leg, tmp_path_factory) -> tuple[Path, float, subprocess.Comp
         cwd=REPO,
         timeout=600,
     )
-    return run_dir, time.perf_counter() - t0, proc
+    return run_dir, proc
 
 
-def test_quick_profile_writes_every_output_within_two_minutes(cli_quick):
-    run_dir, seconds, proc = cli_quick
+def test_quick_profile_writes_every_output(cli_quick):
+    """Speed is pedopt bench's business; this checks what the command writes."""
+    run_dir, proc = cli_quick
     assert proc.returncode == 0, proc.stderr[-3000:]
     folder = run_dir / files.FOLDER
     missing = [n for n in files.OUTPUTS if not (folder / n).is_file()]
     assert not missing, missing
-    assert seconds < 120, f"pedopt uncertainty --profile quick took {seconds:.0f} s"
     spread = pd.read_csv(folder / files.INJURY_SPREAD)
     configs = ["leg_proximal_third", "leg_mid_span", "leg_distal_third"]
     assert set(spread["source"]) == set(files.SOURCES)

@@ -235,6 +235,7 @@ def _run(args: argparse.Namespace) -> int:
         result = execute(run_)
         _summary(run_, result)
         if not args.no_report:
+            progress.note("injury moments of the selected design, then the report")
             _injury_and_report(run_.dir, args.corridors)
     except (RunInterrupted, KeyboardInterrupt) as exc:
         run_.evaluator.close()  # stopped before execute could: its workers go too

@@ -303,7 +303,8 @@ class Run:
         )
 
     def _time_left(self) -> float | None:
-        """At most this many seconds remain (the stopping rules may end the run sooner).
+        """An estimate of the seconds left, to the generation cap (the stopping rules may end
+        the run sooner; it is extrapolated from the rates so far, not a bound).
 
         The DOE's remaining designs are charged the DOE's own time per design (which
         includes fitting the Kriging models); the generations left, the time per
@@ -700,7 +701,10 @@ def execute(run: Run) -> RunResult:
                 run.run_doe_stage()
             if run.stage == "nsga2":
                 run.run_nsga2_stage()
-            run.progress.close()
+            run.progress.note(
+                f"search done ({run.stop_reason}); re-simulating and rating the front "
+                "(ISO/TS 18571), then writing the tables and plots"
+            )
             result = write_outputs(run)
             _write_manifest(run, t_start)
             if run.interrupts.requested:  # noted while the outputs were written: they are whole

@@ -25,7 +25,8 @@ class Status:
     best_f1: float
     best_f2: float
     elapsed_s: float  # this session
-    left_s: float | None  # an upper bound: the stopping rules may end the run sooner
+    left_s: float | None  # an estimate from the rates so far, to the generation cap (the
+    # stopping rules may end the run sooner; a slower machine later may make it later)
     detail: str  # the terminal's live line
 
 
@@ -91,6 +92,13 @@ class Progress:
                 self._last = now
                 print(plain_line(status), file=self.stream, flush=True)
 
+    def note(self, text: str) -> None:
+        """One line saying what a long step without progress of its own is doing."""
+        if self.style == "off":
+            return
+        self.close()
+        print(f"pedopt: {text}", file=self.stream, flush=True)
+
     def close(self) -> None:
         """End the live line, so that what follows starts on a line of its own."""
         if self._live_open:
@@ -101,7 +109,7 @@ class Progress:
 
 def plain_line(status: Status) -> str:
     """One self-contained progress line for a log file."""
-    left = "" if status.left_s is None else f", at most {_clock(status.left_s)} left"
+    left = "" if status.left_s is None else f", about {_clock(status.left_s)} left (estimate)"
     return (
         f"pedopt: {status.stage} {status.step}, {status.evaluations} evaluations, "
         f"best f1 {status.best_f1:.4f}, best f2 {status.best_f2:.4f}, "
