@@ -84,6 +84,17 @@ def vector(value: Any, n: int, path: Path | str, where: str) -> np.ndarray:
     return arr
 
 
+def numbers(value: Any, path: Path | str, where: str) -> np.ndarray:
+    """A list (or table of rows) of finite numbers as floats, else an error naming the field."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelFileError(path, where, f"expected numbers, got {value!r}") from None
+    if arr.ndim == 0 or arr.size == 0 or not np.all(np.isfinite(arr)):
+        raise ModelFileError(path, where, f"expected a list of finite numbers, got {value!r}")
+    return arr
+
+
 def choice(value: Any, options: tuple[str, ...], path: Path | str, where: str) -> str:
     """One of ``options``, else an error listing them (with a near miss named)."""
     if not isinstance(value, str) or value not in options:

@@ -421,3 +421,101 @@ def test_an_interrupted_parallel_run_leaves_no_worker_behind(tmp_path, signum):
             break
         time.sleep(0.01)
     assert not left, f"worker processes left behind: {left}"
+
+
+# ---------------------------------------------------------------- wrong types everywhere
+def _leaves(table, prefix=()):
+    """(path, value) of every leaf of a parsed TOML document (list items included)."""
+    if isinstance(table, dict):
+        for key, value in table.items():
+            yield from _leaves(value, (*prefix, key))
+    elif isinstance(table, list) and table and isinstance(table[0], dict):
+        for i, item in enumerate(table):
+            yield from _leaves(item, (*prefix, i))
+    else:
+        yield prefix, table
+
+
+def _with(table, path, value):
+    import copy
+
+    out = copy.deepcopy(table)
+    node = out
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return out
+
+
+def _wrong(value):
+    """A value of another TOML type than ``value``."""
+    if isinstance(value, str):
+        return 1.5
+    if isinstance(value, bool):
+        return "yes"
+    return "x"  # numbers and lists of numbers
+
+
+def _shipped(kind: str) -> list[tuple[str, Path]]:
+    if kind == "rig":
+        return [("rig", p) for p in sorted((config_dir() / "rigs").glob("*.toml"))]
+    if kind == "model":
+        return [("model", config_dir() / f"{s}.toml") for s in ("leg", "thigh")]
+    if kind == "study":  # a copy of configs/ is made beside the test's files
+        return [("study", Path("studies") / "leg.toml")]
+    return [("settings", config_dir() / "optimise.toml")]
+
+
+def _load(kind: str, path: Path, profile: str) -> None:
+    from pedopt.model.space import ParameterSpace
+    from pedopt.optimise.settings import load_settings
+    from pedopt.study import load_study
+
+    if kind == "rig":
+        load_rig_spec(path)
+    elif kind == "study":  # written beside the shipped one: its relative paths still hold
+        load_study(path)
+    elif kind == "model":  # the bounds are read when the decision variables are laid out
+        ParameterSpace(load_segment(path), bottoming_out_m=0.05)
+    else:
+        load_settings(profile, path)
+
+
+@pytest.mark.parametrize("kind", ["rig", "model", "study", "settings"])
+def test_every_field_of_the_wrong_type_is_a_user_error_never_a_crash(tmp_path, kind):
+    """Each leaf of each shipped file, one at a time, replaced by a value of another type."""
+    import shutil
+    import tomllib
+
+    import tomli_w
+
+    from pedopt.errors import UserError
+
+    crashes, checked = [], 0
+    if kind == "study":  # a study names its model and rig by relative paths: copy them all
+        shutil.copytree(config_dir(), tmp_path / "configs")
+    for _, source in _shipped(kind):
+        if kind == "study":
+            source = tmp_path / "configs" / source
+        table = tomllib.loads(source.read_text())
+        free_text = {"description", "source", "name", "citation", "sources", "notes"}
+        for path, value in _leaves(table):
+            if isinstance(path[-1], str) and (path[-1] in free_text or "source" in path):
+                continue  # free text: any text is fine, and a number is refused below
+            target = source.parent / f"_wrong_{source.name}"
+            target.write_text(tomli_w.dumps(_with(table, path, _wrong(value))))
+            checked += 1
+            try:
+                _load(kind, target, str(path[0]))
+            except UserError:
+                continue
+            except Exception as exc:  # noqa: BLE001 - any other exception is the finding
+                crashes.append(f"{source.name}: {'.'.join(map(str, path))}: {exc!r}")
+                continue
+            if kind != "model" or path[0] != "table4":
+                crashes.append(
+                    f"{source.name}: {'.'.join(map(str, path))}: accepted {_wrong(value)!r}"
+                )
+            target.unlink()
+    assert checked > 3
+    assert not crashes, crashes

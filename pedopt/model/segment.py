@@ -329,6 +329,12 @@ def _joints(raw: dict[str, Any], path: Path, sections: tuple[Section, ...]) -> t
     return tuple(out)
 
 
+def _name(value: Any, path: Path, where: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ModelFileError(path, where, f"{value!r} is not a name (expected text in quotes)")
+    return value
+
+
 def _point_mm(value: Any, path: Path, where: str) -> np.ndarray:
     """A position in the model frame, mm in the file (metres in the result)."""
     point = vector(value, 3, path, where)
@@ -498,8 +504,8 @@ def load_segment(segment: str | Path, path: str | Path | None = None) -> Segment
         bending_plane=plane,
         sections=sections,
         joints=joints,
-        proximal_name=str(lm["proximal"]),
-        distal_name=str(lm["distal"]),
+        proximal_name=_name(lm["proximal"], path, "landmarks.proximal"),
+        distal_name=_name(lm["distal"], path, "landmarks.distal"),
         proximal_centre_m=prox,
         distal_centre_m=dist,
         surface=surface,

@@ -67,11 +67,19 @@ class Characteristics:
         return Characteristics(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
 
 
-def _pairs(value: Any, n: int, where: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (n, 2):
-        raise UserError(f"{where}: expected {n} [low, high] pairs, got {value!r}")
+def _numbers(value: Any, shape: tuple[int, ...], where: str, expected: str) -> np.ndarray:
+    """A bounds entry as finite floats of ``shape``, else one line (text is not a number)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.empty(0)
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise UserError(f"{where}: expected {expected}, got {value!r}")
     return arr
+
+
+def _pairs(value: Any, n: int, where: str) -> np.ndarray:
+    return _numbers(value, (n, 2), where, f"{n} [low, high] pairs of numbers")
 
 
 class ParameterSpace:
@@ -106,6 +114,7 @@ class ParameterSpace:
                 f"{moment_b[:, 1].sum():.4g} Nm, must stay below the fixed last "
                 f"point {last_moment:g} Nm"
             )
+        damping_b = _numbers(b["damping_Nms"], (2,), f"{where}.damping_Nms", "[low, high]")
         names: list[str] = []
         lower: list[float] = []
         upper: list[float] = []
@@ -119,8 +128,8 @@ class ParameterSpace:
                 lower.append(moment_b[k, 0])
                 upper.append(moment_b[k, 1])
             names.append(f"{r}_damping")
-            lower.append(float(b["damping_Nms"][0]))
-            upper.append(float(b["damping_Nms"][1]))
+            lower.append(float(damping_b[0]))
+            upper.append(float(damping_b[1]))
         self.bottoming_out_m = None if bottoming_out_m is None else float(bottoming_out_m)
         if self.has_skin:
             if self.bottoming_out_m is None:
@@ -128,8 +137,12 @@ class ParameterSpace:
                     f"{model.source_path}: the skin's second point needs the corridors' "
                     "bottoming-out deflection, and none was given"
                 )
-            pen_b = np.asarray(b["skin_penetration_1_m"], dtype=float)
-            stress_b = np.asarray(b["skin_stress_1_Pa"], dtype=float)
+            pen_b = _numbers(
+                b["skin_penetration_1_m"], (2,), f"{where}.skin_penetration_1_m", "[low, high]"
+            )
+            stress_b = _numbers(
+                b["skin_stress_1_Pa"], (2,), f"{where}.skin_stress_1_Pa", "[low, high]"
+            )
             if not 0 < pen_b[1] < self.bottoming_out_m:
                 raise UserError(
                     f"{where}.skin_penetration_1_m: upper bound {pen_b[1]:g} m must lie "
@@ -144,7 +157,9 @@ class ParameterSpace:
             lower += [pen_b[0], stress_b[0]]
             upper += [pen_b[1], stress_b[1]]
             if self.skin_damping_variable:
-                damp_b = np.asarray(b["skin_damping_Pa_s_m"], dtype=float)
+                damp_b = _numbers(
+                    b["skin_damping_Pa_s_m"], (2,), f"{where}.skin_damping_Pa_s_m", "[low, high]"
+                )
                 names.append("skin_damping")
                 lower.append(float(damp_b[0]))
                 upper.append(float(damp_b[1]))

@@ -27,6 +27,7 @@ from pedopt.fields import (
     length_mm,
     lengths_mm,
     number,
+    numbers,
 )
 from pedopt.model.segment import BENDING_PLANES, SegmentModel
 from pedopt.vocab import LOCATIONS
@@ -345,9 +346,9 @@ def _pad(table: Any, path: Path) -> dict[str, Any] | None:
         ["thickness_mm", "penetration_mm"],
         ["stress_Pa", "force_N", "area_mm2", "source"],
     )
-    pen = np.asarray(table["penetration_mm"], dtype=float) * MM
+    pen = numbers(table["penetration_mm"], path, "pad.penetration_mm") * MM
     if "stress_Pa" in table:
-        stress = np.asarray(table["stress_Pa"], dtype=float)
+        stress = numbers(table["stress_Pa"], path, "pad.stress_Pa")
     elif "force_N" in table and "area_mm2" in table:
         area = number(table["area_mm2"], path, "pad.area_mm2", positive=True)
         if not PAD_AREA_MM2[0] <= area <= PAD_AREA_MM2[1]:
@@ -358,7 +359,7 @@ def _pad(table: Any, path: Path) -> dict[str, Any] | None:
                 f"{PAD_AREA_MM2[1]:g} mm^2",
             )
         area *= MM * MM
-        stress = np.asarray(table["force_N"], dtype=float) / area
+        stress = numbers(table["force_N"], path, "pad.force_N") / area
     else:
         raise ModelFileError(
             path, "pad", "give stress_Pa, or force_N with the nominal area_mm2 it acts on"
@@ -401,7 +402,7 @@ def _motion(table: Any, path: Path) -> tuple[float | None, tuple | None]:
                 f"{SPEED_M_S[1]:g} m/s{hint}",
             )
     else:
-        arr = np.asarray(motion["table_ms_mm"], dtype=float)
+        arr = numbers(motion["table_ms_mm"], path, "motion.table_ms_mm")
         if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 2:
             raise ModelFileError(
                 path, "motion.table_ms_mm", "expected [[time_ms, displacement_mm], ...] rows"
