@@ -519,3 +519,50 @@ def test_every_field_of_the_wrong_type_is_a_user_error_never_a_crash(tmp_path, k
             target.unlink()
     assert checked > 3
     assert not crashes, crashes
+
+
+def test_the_interruption_message_counts_what_the_checkpoint_holds(checkpointed_run, tmp_path):
+    """A second Ctrl-C stops mid-generation: evaluations since the checkpoint are not in it."""
+    from pedopt.optimise.driver import start_run
+    from pedopt.optimise.settings import load_settings
+
+    run_dir = _copy(checkpointed_run, tmp_path)
+    run = start_run("leg", load_settings("quick"), resume=run_dir)
+    try:
+        state = json.loads((run_dir / "checkpoint" / "state.json").read_text())
+        saved = state["evaluation_files"][-1][2]
+        assert run.where() == f"DOE batch 0 ({saved} evaluations)"
+        run.evaluator.evaluate(run.study.space.lower[None, :] + 1e-6)  # not checkpointed
+        assert run.evaluator.n_evaluated == saved + 1
+        assert run.where() == f"DOE batch 0 ({saved} evaluations)"
+    finally:
+        run.evaluator.close()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl-c"])
+def test_a_signal_right_after_the_resuming_line_gets_pedopts_message(
+    checkpointed_run, tmp_path, signum
+):
+    run_dir = _copy(checkpointed_run, tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pedopt", *_resume(run_dir), "--progress", "never"],
+        cwd=repo_root(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        lines = []
+        for line in proc.stderr:
+            lines.append(line)
+            if "resuming the DOE" in line:
+                proc.send_signal(signum)
+                break
+        _, rest = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = "".join(lines) + rest
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "resume with: pedopt optimise leg --resume" in err.strip().splitlines()[-1], err
