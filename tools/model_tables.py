@@ -30,7 +30,7 @@ if str(REPO) not in sys.path:  # run as a script from anywhere: the package next
     sys.path.insert(0, str(REPO))
 
 from pedopt.sim.simulate import prepare, simulate  # noqa: E402
-from pedopt.sim.types import OK, SimOptions  # noqa: E402
+from pedopt.sim.types import OK  # noqa: E402
 from pedopt.study import Study, load_study  # noqa: E402
 
 PAGE = REPO / "docs" / "model.md"
