@@ -19,6 +19,8 @@ import pytest
 from pedopt.model import load_segment
 from pedopt.sim import forces
 from pedopt.sim.rig import build_rig, load_rig_spec, skin_polyline
+from pedopt.sim.simulate import prepare
+from pedopt.sim.types import SimOptions
 from pedopt.vocab import CONFIGURATIONS, LOCATIONS
 
 REPO = Path(__file__).resolve().parent.parent
@@ -295,3 +297,66 @@ def test_facet_normal_force_follows_the_page():
     normal = forces.contact_normal_force(elastic, pen, rate, c_s, area)
     expected = np.where(pen > 0, np.maximum(elastic + c_s * area * rate, 0.0), 0.0)
     np.testing.assert_allclose(normal, expected, rtol=1e-12, atol=1e-12)
+
+
+# --- sections 6.1 and 8: the start pose, checked with the page's kinematics and statics
+
+
+def spec_point(q: np.ndarray, rig, body: int, start: np.ndarray) -> np.ndarray:
+    """Section 6.1: a point fixed to ``body`` (given in the start geometry) at coordinates q."""
+    theta = q[2:]
+    joint = [q[0:2]]
+    for k in range(1, rig.n_bodies - 1):
+        link = rig.joint[k] - rig.joint[k - 1]
+        joint.append(joint[-1] + rotation(theta[k]) @ link)
+    parent = 0 if body == 0 else body - 1
+    return joint[parent] + rotation(theta[body]) @ (start - rig.joint[parent])
+
+
+@pytest.mark.parametrize("configuration", ["leg_proximal_third", "thigh_mid_span"])
+def test_start_is_the_static_equilibrium_of_the_page(configuration):
+    st = tables.study(CONFIGURATIONS[configuration][0])
+    rig = st.rigs[configuration]
+    chars = st.space.decode(st.space.table4())
+    p = prepare(rig, chars, SimOptions(travel=0.01))
+    q = p.q0[0]
+    nb = rig.n_bodies
+    g = rig.gravity
+    axles = np.array(
+        [spec_point(q, rig, b, rig.support_point[i]) for i, b in enumerate([0, nb - 1])]
+    )
+    cg = np.array([spec_point(q, rig, b, rig.body_cg[b]) for b in range(nb)])
+    joints = np.array([spec_point(q, rig, k + 1, rig.joint[k]) for k in range(nb - 1)])
+    weight = rig.body_mass * g
+    ua, ub = axles[:, 0]
+    r_d = np.sum(weight * (cg[:, 0] - ua)) / (ub - ua)
+    r_p = weight.sum() - r_d
+    # four passes leave the statics satisfied to rounding (measured < 1e-10 relative)
+    # step 3: each axle pressed into its plate by its own reaction over k_n
+    depth = axles[:, 1] + rig.roller_radius - rig.plate_w
+    np.testing.assert_allclose(depth * rig.normal_stiffness, [r_p, r_d], rtol=1e-9)
+    # step 2: each joint angle is the inverse of its restraint at the sagging moment
+    phi = np.diff(q[2:])
+    for k in range(nb - 1):
+        moment = r_p * (joints[k, 0] - ua) - np.sum(
+            weight[: k + 1] * (joints[k, 0] - cg[: k + 1, 0])
+        )
+        xs, ys = chars.restraint_angle[0, k], chars.restraint_moment[0, k]
+        np.testing.assert_allclose(
+            -np.sign(phi[k]) * spec_pwl(abs(phi[k]), xs, ys), moment, rtol=1e-9
+        )
+        assert phi[k] < 0  # sagging: section 2's sign convention
+    # step 4 (rollers): the ram centre at its fraction of the horizontal span
+    fraction = (rig.ram_u - ua) / (ub - ua)
+    np.testing.assert_allclose(fraction, rig.ram_position, rtol=0, atol=1e-12)
+    # the ram just touches the nearest facet; the rest positions are the start pose's
+    facets = np.array(
+        [spec_point(q, rig, b, f) for b, f in zip(rig.facet_body, rig.facet_point, strict=True)]
+    )
+    du = facets[:, 0] - rig.nose_u[0]
+    under = np.abs(du) < rig.nose_radius
+    touch = np.min(facets[under, 1] - np.sqrt(rig.nose_radius**2 - du[under] ** 2))
+    np.testing.assert_allclose(p.ram_w0[0], touch, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(p.support_u0[0], axles[:, 0], rtol=0, atol=1e-12)
+    grip = spec_point(q, rig, int(rig.grip_body[0]), rig.grip_point[0])
+    np.testing.assert_allclose(p.grip_u0[0, 0], grip[0], rtol=0, atol=1e-12)
