@@ -19,7 +19,7 @@ import pytest
 from pedopt.model import load_segment
 from pedopt.sim import forces
 from pedopt.sim.rig import build_rig, load_rig_spec, skin_polyline
-from pedopt.sim.simulate import prepare
+from pedopt.sim.simulate import prepare, simulate
 from pedopt.sim.types import SimOptions
 from pedopt.vocab import CONFIGURATIONS, LOCATIONS
 
@@ -360,3 +360,172 @@ def test_start_is_the_static_equilibrium_of_the_page(configuration):
     np.testing.assert_allclose(p.support_u0[0], axles[:, 0], rtol=0, atol=1e-12)
     grip = spec_point(q, rig, int(rig.grip_body[0]), rig.grip_point[0])
     np.testing.assert_allclose(p.grip_u0[0, 0], grip[0], rtol=0, atol=1e-12)
+
+
+# --- sections 5 to 9 together: a few hundred steps of the page's equations -----------
+
+
+def perp(a: np.ndarray) -> np.ndarray:
+    return np.array([-a[1], a[0]])
+
+
+class SpecChain:
+    """Sections 5-7 and 9 of docs/model.md for one design, written from the page alone.
+
+    The mass matrix and the generalised forces come from point Jacobians (section 6.2's
+    kinetic energy, the virtual work of each force) rather than the closed forms the
+    engines use, so agreement checks the page's formulas, not a copy of the code.
+    """
+
+    def __init__(self, rig, chars, problem) -> None:
+        self.rig, self.p = rig, problem
+        self.xs, self.ys = chars.restraint_angle[0], chars.restraint_moment[0]
+        self.c = chars.damping[0]
+        self.skin = (chars.skin_penetration[0], chars.skin_stress[0], chars.skin_damping[0])
+        self.nb = rig.n_bodies
+        self.parent_start = rig.joint[np.maximum(np.arange(self.nb) - 1, 0)]
+
+    def kinematics(self, q, v):
+        nb, th, thd = self.nb, q[2:], v[2:]
+        joint, vjoint, links = [q[:2]], [v[:2]], {}
+        for k in range(1, nb - 1):
+            links[k] = rotation(th[k]) @ (self.rig.joint[k] - self.rig.joint[k - 1])
+            joint.append(joint[-1] + links[k])
+            vjoint.append(vjoint[-1] + thd[k] * perp(links[k]))
+        parent = [joint[max(b - 1, 0)] for b in range(nb)]
+        vparent = [vjoint[max(b - 1, 0)] for b in range(nb)]
+        return parent, vparent, links
+
+    def jacobian(self, b, r, links):
+        """d(point)/dq for a point at world offset r from body b's parent point."""
+        jac = np.zeros((2, 2 + self.nb))
+        jac[:, :2] = np.eye(2)
+        jac[:, 2 + b] = perp(r)
+        for k in range(1, b):
+            jac[:, 2 + k] = perp(links[k])
+        return jac
+
+    def evaluate(self, q, v, n):
+        rig, p, nb = self.rig, self.p, self.nb
+        th, thd = q[2:], v[2:]
+        parent, vparent, links = self.kinematics(q, v)
+        mass = np.zeros((2 + nb, 2 + nb))
+        gen = np.zeros(2 + nb)
+
+        def apply(b, r, force):
+            nonlocal gen
+            gen = gen + self.jacobian(b, r, links).T @ force
+
+        for b in range(nb):
+            r = rotation(th[b]) @ (rig.body_cg[b] - self.parent_start[b])
+            jac = self.jacobian(b, r, links)
+            mass += rig.body_mass[b] * jac.T @ jac
+            mass[2 + b, 2 + b] += rig.body_inertia[b]
+            quad = thd[b] ** 2 * r + sum(thd[k] ** 2 * links[k] for k in range(1, b))
+            apply(b, r, rig.body_mass[b] * (quad + np.array([0.0, rig.gravity])))
+        # 5.4 facets and 5.5 grips
+        w_ram, v_ram = p.ram_w0[0] + p.ram_travel[n], p.ram_velocity[n]
+        xs, ys, c_s = self.skin
+        ram_force = 0.0
+        fb = rig.facet_body
+        r_f = np.array(
+            [
+                rotation(th[b]) @ (f - self.parent_start[b])
+                for b, f in zip(fb, rig.facet_point, strict=True)
+            ]
+        )
+        p_f = np.array([parent[b] for b in fb]) + r_f
+        v_f = np.array([vparent[b] for b in fb]) + thd[fb, None] * np.column_stack(
+            [-r_f[:, 1], r_f[:, 0]]
+        )
+        v_rel = v_f - np.array([0.0, v_ram])
+        for i, u_n in enumerate(rig.nose_u):
+            d = p_f - np.array([u_n, w_ram])
+            dist = np.linalg.norm(d, axis=1)
+            delta = rig.nose_radius - dist
+            unit = d / dist[:, None]
+            tangent = np.column_stack([-unit[:, 1], unit[:, 0]])
+            elastic = spec_pwl(np.maximum(delta, 0.0), xs, ys)
+            rate = -np.sum(v_rel * unit, axis=1)
+            f_n = np.where(delta > 0, np.maximum((elastic + c_s * rate) * rig.facet_area, 0.0), 0.0)
+            slip = np.sum(v_rel * tangent, axis=1)
+            v_reg = rig.friction_velocity
+            f_t = -rig.contact_friction * f_n * slip / np.sqrt(slip**2 + v_reg**2)
+            force = f_n[:, None] * unit + f_t[:, None] * tangent
+            ram_force += force[:, 1].sum()
+            engaged = bool(np.any(f_n > 0))
+            for j in np.flatnonzero(f_n > 0):
+                apply(fb[j], r_f[j], force[j])
+            if engaged:
+                b = int(rig.grip_body[i])
+                r = rotation(th[b]) @ (rig.grip_point[i] - self.parent_start[b])
+                x = parent[b][0] + r[0] - p.grip_u0[0, i]
+                rate = vparent[b][0] - thd[b] * r[1]
+                damp = rig.grip_damping * rate if x != 0 else 0.0
+                apply(b, r, np.array([-(rig.grip_stiffness * x + damp), 0.0]))
+        # 5.6 supports: rolling rollers on the shipped rigs (friction at the axle, no stop)
+        reaction, axle_u = np.zeros(2), np.zeros(2)
+        for i, b in enumerate((0, nb - 1)):
+            r = rotation(th[b]) @ (rig.support_point[i] - self.parent_start[b])
+            axle = parent[b] + r
+            vel = vparent[b] + thd[b] * perp(r)
+            depth = axle[1] + rig.roller_radius - rig.plate_w[i]
+            normal = max(rig.normal_stiffness * depth + rig.normal_damping * vel[1], 0.0)
+            normal *= depth > 0
+            v_reg = rig.friction_velocity
+            friction = -rig.friction[i] * normal * vel[0] / np.sqrt(vel[0] ** 2 + v_reg**2)
+            apply(b, r, np.array([friction, -normal]))
+            reaction[i], axle_u[i] = normal, axle[0]
+        # 5.2 restraints, linear damping
+        phi, phid = np.diff(th), np.diff(thd)
+        for k in range(nb - 1):
+            torque = np.sign(phi[k]) * spec_pwl(abs(phi[k]), self.xs[k], self.ys[k])
+            torque += self.c[k] * phid[k]
+            gen[2 + k] += torque
+            gen[3 + k] -= torque
+        arm = np.abs(np.array([rig.nose_u[0], rig.nose_u[-1]]) - axle_u)
+        out = {"ram_force": ram_force, "reaction": reaction, "arm": arm, "angle": phi}
+        return np.linalg.solve(mass, gen), out
+
+    def run(self, n_steps: int) -> dict[str, np.ndarray]:
+        q, v = self.p.q0[0].copy(), np.zeros_like(self.p.q0[0])
+        dt = self.p.options.dt
+        history: dict[str, list] = {}
+        tare = None
+        for n in range(n_steps + 1):
+            acc, out = self.evaluate(q, v, n)
+            tare = out["reaction"] if tare is None else tare
+            out["reaction"] = out["reaction"] - tare
+            out["moment"] = np.mean(out["reaction"] * out["arm"])
+            for key, value in out.items():
+                history.setdefault(key, []).append(value)
+            v = v + dt * acc  # 6.4: velocity first, then position with the new velocity
+            q = q + dt * v
+        return {key: np.array(value) for key, value in history.items()}
+
+
+@pytest.mark.parametrize("configuration", ["thigh_mid_span"])  # its grip sits by a joint
+def test_page_equations_reproduce_the_simulation(configuration):
+    """400 steps (6 mm of ram travel at 1.5 m/s, skin and grip engaged) of SpecChain agree
+    with pedopt's numpy engine sample for sample (1e-9 of each signal's largest value)."""
+    st = tables.study(CONFIGURATIONS[configuration][0])
+    rig = st.rigs[configuration]
+    assert rig.spec.roller_mode == "rolling" and rig.spec.axial_stop is None  # SpecChain's case
+    chars = st.space.decode(st.space.table4())
+    n_steps = 400
+    options = SimOptions(travel=n_steps * 1.5e-5, output_interval=1e-5, engine="numpy")
+    problem = prepare(rig, chars, options)
+    assert problem.n_steps == n_steps
+    ours = SpecChain(rig, chars, problem).run(n_steps)
+    res = simulate(rig, chars, options)
+    theirs = {
+        "ram_force": res.ram_force[0],
+        "reaction": res.reaction[0],
+        "arm": res.arm[0],
+        "angle": res.angle[0],
+        "moment": res.moment[0],
+    }
+    assert ours["ram_force"][-1] > 20.0  # into the skin (~50 N at 6 mm), so every law acts
+    for key, value in theirs.items():
+        scale = np.abs(value).max()
+        np.testing.assert_allclose(ours[key], value, rtol=0, atol=1e-9 * scale, err_msg=key)
