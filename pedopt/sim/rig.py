@@ -153,7 +153,7 @@ class Rig:
     grip_stiffness: float  # N/m, 0: no grip
     grip_damping: float  # Ns/m
     gravity: float
-    level_angle_rad: float
+    level_angle_rad: float  # the axle line's slope before levelling; the turn is its negative
 
     @property
     def n_bodies(self) -> int:
@@ -201,8 +201,9 @@ class Rig:
             "rig": s.name,
             "rig_file": str(s.source_path) if s.source_path else None,
             "frame": "rig: u along the specimen (model +Z), w in the loading direction; "
-            f"model turned {np.degrees(self.level_angle_rad):.3f} deg in the plane to level "
-            "the supports",
+            f"model turned {-np.degrees(self.level_angle_rad):.3f} deg in the plane (about the "
+            "proximal axle, positive from u toward w) to level the supports, whose axle line "
+            f"sloped {np.degrees(self.level_angle_rad):.3f} deg",
             "loading": {
                 "kind": s.loading,
                 "nose_u_m": self.nose_u.tolist(),
