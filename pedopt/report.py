@@ -197,13 +197,19 @@ def _pareto(run: RunData) -> str:
         + [f"{n} ISO 18571" for n in names]
     )
     top = list(range(min(PARETO_INLINE_ROWS, len(rows))))
-    inline = [rows[j] for j in top]
+    extra = sorted(j for j in marked if j not in top)
+    # the selected design is always shown, after the best-fitting ones if it is not among them
+    shown = top + extra
+    inline = [rows[j] for j in shown]
+    lead = f"the {len(top)} best-fitting are shown"
+    if extra:
+        lead += " and, below them, the selected design"
     out = [
-        f"<p>{len(rows)} designs on the front, sorted by f1; the {len(inline)} best-fitting "
-        "are shown, the selected design highlighted. f1 and f2 are dimensionless.</p>",
-        _table(header, inline, marked={j for j in marked if j in top}),
+        f"<p>{len(rows)} designs on the front, sorted by f1; {lead}, the selected design "
+        "highlighted. f1 and f2 are dimensionless.</p>",
+        _table(header, inline, marked={k for k, j in enumerate(shown) if j in marked}),
     ]
-    if len(rows) > len(inline):
+    if len(rows) > len(top):
         out.append(
             f"<details><summary>All {len(rows)} front members</summary>"
             + _table(header, rows, marked=marked)
@@ -324,7 +330,7 @@ def _design_tables(run: RunData, sel: dict[str, Any]) -> str:
             "<h4>contact</h4><p>The model has no skin: the impactor's pad characteristic "
             f"of the rig file is used ({_e(', '.join(pads))}).</p>"
         )
-        return "".join(out)
+        return "".join(out) + _flags(sel, tables)
     rows = [
         [_f(p, ".5g"), _f(s, ".5g")]
         for p, s in zip(skin["penetration_m"], skin["stress_Pa"], strict=True)
@@ -334,7 +340,31 @@ def _design_tables(run: RunData, sel: dict[str, Any]) -> str:
         f"<h4>skin contact{damping}</h4>"
         + _table(["penetration (m)", "stress (Pa)"], rows, text_cols=0)
     )
-    return "".join(out)
+    return "".join(out) + _flags(sel, tables)
+
+
+def _flags(sel: dict[str, Any], tables: dict[str, Any]) -> str:
+    """The stiffness-ratio flags of ``selected.json`` (worked out here for older runs)."""
+    from pedopt.optimise.select import STIFFNESS_RATIO_LIMIT, stiffness_flags
+
+    if "flags" in sel:
+        flags, limit, where = sel["flags"], sel.get("stiffness_ratio_limit"), "selected.json"
+    else:
+        flags = stiffness_flags(tables)
+        limit, where = STIFFNESS_RATIO_LIMIT, "worked out by the report (older run)"
+    rule = (
+        f"Neighbouring segments of a characteristic whose stiffnesses (slopes) differ by more "
+        f"than a factor {_f(limit, 'g')} are flagged ({_e(where)}); the segment into the fixed "
+        "last point is not checked. Such a design is inside the bounds, but a plateau "
+        "followed by a jump is physically odd."
+    )
+    if not flags:
+        return f'<h3>Stiffness flags</h3><p class="note">None. {rule}</p>'
+    items = "".join(f"<li>{_e(f['message'])}</li>" for f in flags)
+    return (
+        f'<h3>Stiffness flags</h3><div class="warning" id="stiffness-flags"><strong>'
+        f"{len(flags)} flag(s)</strong><ul>{items}</ul></div><p class=\"note\">{rule}</p>"
+    )
 
 
 def _injury_rows_html(rows: pd.DataFrame) -> str:
@@ -677,4 +707,29 @@ def write_report(
     return atomic_write_text(path, build_report(run))
 
 
-__all__ = ["build_report", "write_report"]
+def refresh_report(
+    run_dir: str | os.PathLike,
+    *,
+    corridor_dir: str | os.PathLike | None = None,
+    study_file: str | os.PathLike | None = None,
+) -> str | None:
+    """Re-render ``RUN_DIR/report.html`` after a command changed the run, if there is one.
+
+    Returns the one line to print (``None`` when the run has no report). Called once the
+    command's own outputs are written, so a report that cannot be rendered does not undo
+    them: the line then says the report is out of date, and why.
+    """
+    path = Path(run_dir) / REPORT_NAME
+    if not path.is_file():
+        return None
+    try:
+        write_report(run_dir, corridor_dir=corridor_dir, study_file=study_file)
+    except Exception as exc:  # the command succeeded; only the report is left behind
+        return (
+            f"pedopt: {path} is now out of date ({type(exc).__name__}: {exc}); "
+            f"run `pedopt report {run_dir}`"
+        )
+    return f"refreshed {path}"
+
+
+__all__ = ["build_report", "refresh_report", "write_report"]

@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
         format_table,
         write_injury,
     )
+    from pedopt.report import refresh_report
     from pedopt.rundir import open_run
 
     run = open_run(args.run_dir, corridor_dir=args.corridors, study_file=args.study)
@@ -80,4 +81,7 @@ def run(args: argparse.Namespace) -> int:
     wrote = run.dir / INJURY_CSV
     extra = " and the injury block of selected.json" if run.selected_eval in result.evals else ""
     print(f"wrote {wrote}{extra}")
+    refreshed = refresh_report(run.dir, corridor_dir=args.corridors, study_file=args.study)
+    if refreshed:
+        print(refreshed)
     return 0

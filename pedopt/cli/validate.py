@@ -30,6 +30,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pedopt.cli.common import announce_compile
+    from pedopt.report import refresh_report
     from pedopt.rundir import open_run
     from pedopt.validate import (
         SCHREIBER_SOURCE,
@@ -57,4 +58,7 @@ def run(args: argparse.Namespace) -> int:
         print(line)
     print(f"target: {SCHREIBER_SOURCE}")
     print(f"wrote {run_.dir / VALIDATION_CSV} and {run_.dir / VALIDATION_PNG}")
+    refreshed = refresh_report(run_.dir, corridor_dir=args.corridors, study_file=args.study)
+    if refreshed:
+        print(refreshed)
     return 0

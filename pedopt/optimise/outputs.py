@@ -12,7 +12,12 @@ import pandas as pd
 from pedopt import plotting, rating
 from pedopt.io import atomic_write_csv, atomic_write_json
 from pedopt.objectives import rate_designs
-from pedopt.optimise.select import pareto_indices, select
+from pedopt.optimise.select import (
+    STIFFNESS_RATIO_LIMIT,
+    pareto_indices,
+    select,
+    stiffness_flags,
+)
 from pedopt.optimise.settings import OptimiseSettings
 from pedopt.rundir import COLUMNS_FILE, DOE, DOE_Q2, EVALUATIONS, HISTORY, PARETO, SELECTED
 from pedopt.sim.simulate import simulate
@@ -242,6 +247,8 @@ def write_outputs(run: Run) -> RunResult:
         "rating": rating_record(run),
         "variables": dict(zip(space.names, x.tolist(), strict=True)),
         "characteristics": chars.tables(0, space.restraints),
+        "stiffness_ratio_limit": STIFFNESS_RATIO_LIMIT,
+        "flags": stiffness_flags(chars.tables(0, space.restraints)),
         "corridor_provenance": {n: c.provenance for n, c in run.study.corridors.items()},
     }
     atomic_write_json(run.dir / SELECTED, selected)

@@ -1,6 +1,10 @@
-"""Pareto fronts, hypervolume and the rule that picks one design from the front."""
+"""Pareto fronts, hypervolume, the rule that picks one design from the front, and the
+flags on its characteristics."""
 
 from __future__ import annotations
+
+import math
+from typing import Any
 
 import numpy as np
 from pymoo.indicators.hv import HV
@@ -68,3 +72,70 @@ def select(F_front: np.ndarray, rule: str, weights: tuple[float, float]) -> int:
         raise ValueError(f"unknown selection rule {rule!r}; expected 'asf' or 'knee'")
     order = np.lexsort((F[:, 0], score))
     return int(order[0])
+
+
+STIFFNESS_RATIO_LIMIT = 10.0
+"""Neighbouring segments of a characteristic whose stiffnesses differ by more than this
+factor are flagged. An assumption: one order of magnitude. Measured on the 88 designs of a
+quick leg run (DOE and NSGA-II, all inside the bounds), the ratios between neighbouring
+free segments have a median of 3.1 and an upper quartile of 10.0, so the flag marks the
+stiffest quarter of what the bounds allow, such as a plateau followed by a jump."""
+
+_CHARACTERISTIC_AXES = (
+    ("angle_rad", "moment_Nm", "rad", "Nm"),
+    ("penetration_m", "stress_Pa", "m", "Pa"),
+)
+
+
+def stiffness_flags(
+    characteristics: dict[str, Any], limit: float = STIFFNESS_RATIO_LIMIT
+) -> list[dict[str, Any]]:
+    """Neighbouring segments of each piecewise-linear characteristic whose stiffness
+    (slope) ratio exceeds ``limit``.
+
+    ``characteristics`` is the ``characteristics`` block of ``selected.json`` (tables that
+    start at the origin and end at the fixed last point). The segment into the fixed last
+    point is left out: that point is a stop the model imposes, not a calibrated value, so
+    its steepness says nothing about the design. A segment of zero (or negative) stiffness
+    beside a stiffer one has an infinite ratio (``ratio`` null) and is always flagged.
+    Segments are numbered from 1 at the origin; ``segment`` is the softer of the pair and
+    ``neighbour`` the stiffer. Each flag is a JSON-ready record with the numbers behind it.
+    """
+    flags: list[dict[str, Any]] = []
+    for name, table in characteristics.items():
+        axes = next((a for a in _CHARACTERISTIC_AXES if a[0] in table), None)
+        if axes is None:
+            continue
+        xk, yk, xu, yu = axes
+        x = np.asarray(table[xk], dtype=float)[:-1]  # without the fixed last point
+        y = np.asarray(table[yk], dtype=float)[:-1]
+        dx, dy = np.diff(x), np.diff(y)
+        k = dy / dx
+        unit = f"{yu}/{xu}"
+
+        def describe(j: int, unit: str = unit, xu: str = xu, yu: str = yu) -> str:
+            return f"segment {j + 1} ({k[j]:.4g} {unit}: {dy[j]:.4g} {yu} over {dx[j]:.4g} {xu})"
+
+        for j in range(len(k) - 1):
+            soft, stiff = (j, j + 1) if k[j] <= k[j + 1] else (j + 1, j)
+            ratio = float(k[stiff] / k[soft]) if k[soft] > 0 else math.inf
+            if not ratio > limit:
+                continue
+            ratio_text = f"{ratio:.3g}" if math.isfinite(ratio) else "infinite"
+            flags.append(
+                {
+                    "characteristic": name,
+                    "segment": soft + 1,
+                    "neighbour": stiff + 1,
+                    "stiffness": float(k[soft]),
+                    "neighbour_stiffness": float(k[stiff]),
+                    "unit": unit,
+                    "ratio": ratio if math.isfinite(ratio) else None,
+                    "limit": limit,
+                    "message": (
+                        f"{name}: {describe(soft)} beside {describe(stiff)}: stiffness "
+                        f"ratio {ratio_text}, above {limit:g}"
+                    ),
+                }
+            )
+    return flags
