@@ -9,6 +9,7 @@ corridors, simulation results); nothing here simulates or reads a run.
 from __future__ import annotations
 
 import io
+import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -17,6 +18,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 
 from pedopt.corridors.format import RECONSTRUCTED_PLOT_LABEL, Corridor
 from pedopt.corridors.units import axis_label
@@ -63,15 +66,57 @@ def anatomical(corridors: Iterable[Corridor]) -> list[Corridor]:
     return sorted(corridors, key=lambda c: (c.segment, anatomical_key(c.location), c.name))
 
 
+def _tick_text(value: float, _pos: Any = None) -> str:
+    return f"{value:.3g}"
+
+
+LOG_TICK_SUBS = ((1.0,), (1.0, 2.0, 5.0), (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0))
+"""Tick mantissas tried on a log axis, sparsest first (the usual 1-2-5 progression)."""
+MAX_LOG_TICKS = 7
+"""At most this many labelled ticks on a log axis (more crowd a 4-inch panel)."""
+
+
+def log_ticks(lo: float, hi: float, *, at_least: int = 3) -> list[float]:
+    """Tick values of a log axis over ``[lo, hi]``: the sparsest mantissa progression that
+    puts ``at_least`` ticks inside, every other decade when even decades crowd, and, for a
+    span narrower than neighbouring 1..9 mantissas, evenly spaced values rounded to the
+    fewest significant digits that keep them apart."""
+    if not (lo > 0 and hi > lo and math.isfinite(hi)):
+        return [lo] if lo > 0 and math.isfinite(lo) else []
+    decades = range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+    for subs in LOG_TICK_SUBS:
+        ticks = [m * 10.0**e for e in decades for m in subs if lo <= m * 10.0**e <= hi]
+        if len(ticks) >= at_least:
+            step = math.ceil(len(ticks) / MAX_LOG_TICKS)
+            return ticks[::step]
+    for digits in range(2, 8):
+        ticks = sorted({float(f"{v:.{digits}g}") for v in np.geomspace(lo, hi, at_least + 2)[1:-1]})
+        ticks = [t for t in ticks if lo <= t <= hi]
+        if len(ticks) >= at_least:
+            return ticks
+    return [lo, hi]
+
+
+def label_log_axis(axis: Any, lo: float, hi: float) -> None:
+    """Labelled ticks from :func:`log_ticks` on a log ``axis`` (minor ticks unlabelled)."""
+    axis.set_major_locator(FixedLocator(log_ticks(lo, hi)))
+    axis.set_major_formatter(FuncFormatter(_tick_text))
+    axis.set_minor_formatter(NullFormatter())
+
+
 # --------------------------------------------------------------------------- corridors
 
 
-def draw_corridor(ax: Any, corridor: Corridor, *, color: str = "tab:gray") -> Any:
+def draw_corridor(
+    ax: Any, corridor: Corridor, *, color: str = "tab:gray", provenance: bool = True
+) -> Any:
     """Draw ``corridor`` on an axis: band, average, bottoming-out marker, labels.
 
     Axis units are the corridor's (deflection in mm or time in ms; moment in Nm or force
     in N), so overlays must use the same. The provenance is in the title, and
-    reconstructed/synthetic corridors also get a red label inside the axis. Returns ``ax``.
+    reconstructed/synthetic corridors also get a red label inside the axis; with
+    ``provenance=False`` neither (for figures that say it once, in their banner).
+    Returns ``ax``.
     """
     d = corridor.x
     ax.fill_between(
@@ -92,8 +137,10 @@ def draw_corridor(ax: Any, corridor: Corridor, *, color: str = "tab:gray") -> An
     )
     ax.set_xlabel(axis_label(corridor.abscissa))
     ax.set_ylabel(axis_label(corridor.quantity))
-    ax.set_title(f"{corridor.name} [{corridor.provenance}]", fontsize=9)
-    if corridor.provenance in ("reconstructed", "synthetic"):
+    ax.set_title(
+        f"{corridor.name} [{corridor.provenance}]" if provenance else corridor.name, fontsize=9
+    )
+    if provenance and corridor.provenance in ("reconstructed", "synthetic"):
         ax.text(
             0.02,
             0.98,
@@ -133,6 +180,15 @@ def plot_corridors(corridors: Mapping[str, Corridor]) -> Figure:
     lines = [f"Provenance: {summary}"] + [f"{c.name}: {c.provenance_label}" for c in ordered]
     info.text(0.0, 1.0, "\n".join(lines), va="top", ha="left", fontsize=8, wrap=True)
     fig.suptitle(f"Response corridors (provenance: {summary})", fontsize=11, y=0.965)
+    if ordered:
+        # one legend for the figure: every panel draws the same three elements
+        handles, labels = axes[0][0].get_legend_handles_labels()
+        labels = [
+            "bottoming out (dotted line)" if lb.startswith("bottoming") else lb for lb in labels
+        ]
+        fig.legend(
+            handles, labels, loc="upper right", fontsize=8, ncols=3, bbox_to_anchor=(0.99, 0.94)
+        )
     _banner(fig, provenance_banner(ordered))
     fig.subplots_adjust(top=0.86 if len(rows) > 1 else 0.8, hspace=0.35, wspace=0.25)
     return fig
@@ -141,18 +197,36 @@ def plot_corridors(corridors: Mapping[str, Corridor]) -> Figure:
 # --------------------------------------------------------------------------- simulations
 
 
+def speed_note(corridor: Corridor, speed_m_s: float | None) -> str:
+    """'' when ``speed_m_s`` is the corridor's test speed (or not given), else what differs."""
+    if speed_m_s is None or math.isclose(speed_m_s, corridor.ram_speed_m_s, rel_tol=1e-9):
+        return ""
+    return (
+        f"corridor at {corridor.ram_speed_m_s:g} m/s (test speed), simulated at {speed_m_s:g} m/s"
+    )
+
+
 def plot_moment_deflection(
-    result: SimulationResult, corridor: Corridor, *, cfc: float = 0.0, max_lines: int = 20
+    result: SimulationResult,
+    corridor: Corridor,
+    *,
+    cfc: float = 0.0,
+    max_lines: int = 20,
+    speed_m_s: float | None = None,
 ) -> Figure:
     """Each design's channel over the corridor band: the segment moment (or ram force)
     against deflection (or time), whichever the corridor holds.
 
     With ``cfc > 0`` each design's CFC-filtered channel (what the objectives compare) is
-    drawn solid and the raw one thin beneath it.
+    drawn solid and the raw one thin beneath it. ``speed_m_s``, the simulated ram speed,
+    is named in the title when it is not the corridor's test speed.
     """
     fig = Figure(figsize=(7.6, 4.8))
     ax = fig.add_subplot()
     draw_corridor(ax, corridor)
+    note = speed_note(corridor, speed_m_s)
+    if note:
+        ax.set_title(f"{ax.get_title()}\n{note}", fontsize=9)
     status = result.status_names()
     x_si, raw = corridor_channel(result, corridor, 0.0)
     filtered = corridor_channel(result, corridor, cfc)[1] if cfc else raw
@@ -183,6 +257,32 @@ def plot_moment_deflection(
 # --------------------------------------------------------------------------- runs
 
 
+ZOOM_LOG_SPAN = 10.0
+"""A zoomed axis whose values span less than this factor is drawn linear (a log axis
+over less than a decade has few labelled ticks), a wider one logarithmic."""
+
+
+def zoom_axis(ax: Any, which: str, values: np.ndarray) -> None:
+    """Fit ``ax``'s x or y axis to positive ``values`` with labelled ticks inside them:
+    linear with a 6 % margin when they span less than :data:`ZOOM_LOG_SPAN`, else log."""
+    lo, hi = float(np.min(values)), float(np.max(values))
+    axis, set_scale, set_lim = (
+        (ax.xaxis, ax.set_xscale, ax.set_xlim)
+        if which == "x"
+        else (ax.yaxis, ax.set_yscale, ax.set_ylim)
+    )
+    if hi < ZOOM_LOG_SPAN * lo:
+        set_scale("linear")
+        pad = 0.06 * (hi - lo) if hi > lo else 0.05 * abs(hi) or 1.0
+        set_lim(lo - pad, hi + pad)
+        axis.set_major_locator(MaxNLocator(nbins=5))
+        axis.set_major_formatter(FuncFormatter(_tick_text))
+        return
+    set_scale("log")
+    set_lim(lo / 1.15, hi * 1.15)
+    label_log_axis(axis, lo / 1.15, hi * 1.15)
+
+
 def plot_pareto(
     evaluations: pd.DataFrame,
     front: pd.DataFrame,
@@ -195,13 +295,16 @@ def plot_pareto(
     banner: str = "",
     f1_label: str = "f1: mean normalised RMS moment error (dimensionless)",
 ) -> Figure:
-    """Every evaluated design and the front in (f1, f2), on log axes.
+    """Every evaluated design and the front in (f1, f2), on log axes, beside the front
+    alone.
 
-    f2 is never negative but can be exactly 0 (every counted restraint at the target
-    ratio); those designs sit on the axis floor and a note says so.
+    The left panel holds every design; the right one zooms on the front, with labelled
+    ticks inside its range (a front narrower than a decade otherwise gets none). f2 is
+    never negative but can be exactly 0 (every counted restraint at the target ratio);
+    those designs sit on the axis floor and a note says so.
     """
-    fig = Figure(figsize=(7.2, 5.0))
-    ax = fig.add_subplot()
+    fig = Figure(figsize=(12.4, 5.0))
+    ax_all, ax_front = fig.subplots(1, 2)
     ok = evaluations[(evaluations.f1 < penalty) & (evaluations.f2 < penalty)]
     positive = ok.f2[ok.f2 > 0]
     floor = 0.5 * float(positive.min()) if len(positive) else 1e-3
@@ -210,53 +313,98 @@ def plot_pareto(
         return np.where(values.to_numpy(float) > 0, values.to_numpy(float), floor)
 
     is_doe = ok["eval"] < n_doe
-    ax.scatter(ok.f1[is_doe], f2(ok.f2[is_doe]), s=8, c="0.7", label="DOE designs")
-    ax.scatter(ok.f1[~is_doe], f2(ok.f2[~is_doe]), s=8, c="tab:blue", alpha=0.35, label="NSGA-II")
     fs = front.sort_values("f1")
-    ax.plot(fs.f1, f2(fs.f2), "o-", c="tab:red", ms=4, label="Pareto front")
-    ax.plot(
-        [front.f1.iloc[chosen]],
-        f2(front.f2.iloc[[chosen]]),
-        "*",
-        c="k",
-        ms=14,
-        label=f"selected ({rule})",
-    )
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_ylim(bottom=floor * 0.8)
     n_zero = int((ok.f2 <= 0).sum())
+    for ax in (ax_all, ax_front):
+        if ax is ax_all:
+            ax.scatter(ok.f1[is_doe], f2(ok.f2[is_doe]), s=8, c="0.7", label="DOE designs")
+            ax.scatter(
+                ok.f1[~is_doe], f2(ok.f2[~is_doe]), s=8, c="tab:blue", alpha=0.35, label="NSGA-II"
+            )
+        ax.plot(fs.f1, f2(fs.f2), "o-", c="tab:red", ms=4, label="Pareto front")
+        ax.plot(
+            [front.f1.iloc[chosen]],
+            f2(front.f2.iloc[[chosen]]),
+            "*",
+            c="k",
+            ms=14,
+            label=f"selected ({rule})",
+        )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f1_label, fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+    ax_all.set_ylim(bottom=floor * 0.8)
     if n_zero:
-        ax.axhline(floor, color="0.5", lw=0.6, ls="--")
-        ax.text(
+        for ax in (ax_all, ax_front):
+            ax.axhline(floor, color="0.5", lw=0.6, ls="--")
+        ax_all.text(
             0.99,
             floor,
             f" f2 = 0 ({n_zero} designs), drawn at the axis floor",
-            transform=ax.get_yaxis_transform(),
+            transform=ax_all.get_yaxis_transform(),
             ha="right",
             va="bottom",
             fontsize=7,
             color="0.3",
         )
-    ax.set_xlabel(f1_label)
-    ax.set_ylabel("f2: mean |dynamic/static ratio - target| (dimensionless)")
-    ax.set_title(f"{title}: Pareto front ({len(front)} designs)", fontsize=10)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="upper right")
+    # the zoom: the front's own range with ticks labelled inside it
+    zoom_axis(ax_front, "x", fs.f1.to_numpy(float))
+    zoom_axis(ax_front, "y", f2(fs.f2))
+    for axis, lim in ((ax_all.xaxis, ax_all.get_xlim()), (ax_all.yaxis, ax_all.get_ylim())):
+        label_log_axis(axis, *lim)
+    ax_all.set_xlim(ax_all.get_xlim())
+    ax_all.set_ylabel("f2: mean |dynamic/static ratio - target| (dimensionless)", fontsize=9)
+    ax_all.set_title("every evaluated design", fontsize=9)
+    ax_front.set_ylabel("f2 (dimensionless)", fontsize=9)
+    ax_front.set_title(f"the front alone ({len(front)} designs)", fontsize=9)
+    ax_all.legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"{title}: Pareto front", fontsize=10, y=0.93)
     _banner(fig, banner)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
     return fig
 
 
+def _fit_title(name: str, metrics: Mapping[str, Any] | None) -> str:
+    if not metrics:
+        return name
+    iso = metrics.get("iso18571")
+    grade = metrics.get("iso18571_grade") or ""
+    rated = (
+        f"ISO 18571 {iso:.2f} ({grade})"
+        if iso is not None and math.isfinite(float(iso))
+        else "ISO 18571 not rated"
+    )
+    return (
+        f"{name}\nNRMS {100 * metrics['nrms']:.1f} %, in band {100 * metrics['inside']:.0f} %, "
+        f"{rated}"
+    )
+
+
 def plot_fits(
-    corridors: Sequence[Corridor], sims: Mapping[str, SimulationResult], *, cfc: float
+    corridors: Sequence[Corridor],
+    sims: Mapping[str, SimulationResult],
+    *,
+    cfc: float,
+    metrics: Mapping[str, Mapping[str, Any]] | None = None,
+    design: int | None = None,
 ) -> Figure:
-    """The selected design over each corridor band, panels proximal to distal."""
+    """The selected design over each corridor band, panels proximal to distal.
+
+    ``metrics`` (``selected.json``'s ``per_configuration``) puts each panel's NRMS,
+    in-band share and ISO/TS 18571 rating in its title; ``design`` (the eval id) goes in
+    the figure's title and legend. The provenance is said once, in the banner (and in the
+    panel titles only when the corridors' provenances differ).
+    """
     ordered = anatomical(corridors)
-    fig = Figure(figsize=(4.6 * len(ordered) + 2.4, 4.4))
+    mixed = len({c.provenance for c in ordered}) > 1
+    fig = Figure(figsize=(4.6 * len(ordered) + 2.4, 4.8))
     axes = fig.subplots(1, len(ordered), squeeze=False)[0]
+    who = f"selected design (eval {design})" if design is not None else "selected design"
     for ax, corridor in zip(axes, ordered, strict=True):
-        draw_corridor(ax, corridor)
+        draw_corridor(ax, corridor, provenance=mixed)
+        name = f"{corridor.name} [{corridor.provenance}]" if mixed else corridor.name
+        ax.set_title(_fit_title(name, (metrics or {}).get(corridor.name)), fontsize=9)
         res = sims[corridor.name]
         x_si, raw = corridor_channel(res, corridor, 0.0)
         d = np.where(np.isfinite(res.deflection[0]), x_si * 1e3, np.nan)
@@ -269,14 +417,15 @@ def plot_fits(
             measured[keep],
             c="tab:red",
             lw=2,
-            label=f"selected design{f' (CFC {cfc:g})' if cfc else ''}",
+            label=f"{who}{f', CFC {cfc:g}' if cfc else ''}",
         )
     handles, labels = axes[-1].get_legend_handles_labels()
     axes[-1].legend(
         handles, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0
     )
+    fig.suptitle(f"Fits of the {who}", fontsize=10, y=0.93)
     _banner(fig, provenance_banner(ordered))
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    fig.tight_layout(rect=(0, 0, 1, 0.91))
     return fig
 
 
@@ -329,7 +478,11 @@ def plot_convergence(history: pd.DataFrame, *, title: str, banner: str = "") -> 
         ax.set_xlabel("evaluations (DOE included)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+        # few ticks, whole evaluations: five-digit counts crowd a third of the width
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=6))
     axes[0].set_yscale("log")
+    label_log_axis(axes[0].yaxis, *axes[0].get_ylim())
     fig.suptitle(title, y=0.93)
     _banner(fig, banner)
     fig.tight_layout(rect=(0, 0, 1, 0.92))
@@ -405,10 +558,22 @@ def plot_injury_intervals(
         ax.set_title(f"{name} ({first['restraint']})", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("restraint moment at 50% risk (Nm)")
-    axes[0].plot([], [], color="tab:blue", lw=7, alpha=0.55, label="5-95 %")
-    axes[0].plot([], [], color="tab:blue", lw=1, label="range")
-    axes[0].plot([], [], "o", color="k", ms=4, label="median")
-    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    # the key to the bars and markers goes beside the last panel, with that panel's lines
+    handles, labels = axes[-1].get_legend_handles_labels()
+    key = [
+        (Line2D([], [], color="tab:blue", lw=7, alpha=0.55), "bar: 5-95 % of one source"),
+        (Line2D([], [], color="tab:blue", lw=1), "thin line: its range (min-max)"),
+        (Line2D([], [], ls="none", marker="o", color="k", ms=4), "dot: its median"),
+        (Line2D([], [], color="tab:red", lw=7, alpha=0.55), "red: every source combined"),
+    ]
+    axes[-1].legend(
+        [*handles, *(h for h, _ in key)],
+        [*labels, *(t for _, t in key)],
+        fontsize=7,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        borderaxespad=0,
+    )
     _banner(fig, banner)
     fig.tight_layout(rect=(0, 0, 1, 0.94))
     return fig
@@ -465,10 +630,15 @@ def plot_injury_vs_f1(
     return fig
 
 
+SOBOL_LABELS = {"ST": "bar: ST, total index", "S1": "bar: S1, first-order index"}
+
+
 def plot_sobol(sobol: pd.DataFrame, names: Sequence[str], *, banner: str = "") -> Figure:
-    """Total (light) and first-order (dark) Sobol' indices with their intervals.
+    """Total (orange) and first-order (blue) Sobol' indices with their intervals.
 
     One row per output, one column per region; ``sobol`` has the columns of ``sobol.csv``.
+    The legend says what the bars and whiskers are (the whiskers' confidence level from
+    its ``confidence`` column).
     """
     outputs = list(dict.fromkeys(sobol["output"]))
     regions = list(dict.fromkeys(sobol["region"]))
@@ -491,7 +661,7 @@ def plot_sobol(sobol: pd.DataFrame, names: Sequence[str], *, banner: str = "") -
                     color=colour,
                     yerr=np.nan_to_num(np.vstack([low, high])),
                     error_kw={"lw": 0.6, "capsize": 1},
-                    label=key,
+                    label=SOBOL_LABELS[key],
                 )
             first = rows.dropna(subset=["method"]).iloc[0] if rows["method"].notna().any() else None
             detail = ""
@@ -507,7 +677,14 @@ def plot_sobol(sobol: pd.DataFrame, names: Sequence[str], *, banner: str = "") -
                 ax.set_ylabel("index")
     for ax in axes[-1]:
         ax.set_xticks(x, list(names), rotation=90, fontsize=7)
-    axes[0][-1].legend(fontsize=7, loc="upper right")
+    handles, labels = axes[0][-1].get_legend_handles_labels()
+    level = sobol["confidence"].dropna() if "confidence" in sobol else pd.Series(dtype=float)
+    whisker = (
+        f"{float(level.iloc[0]):.0%} bootstrap interval" if len(level) else "bootstrap interval"
+    )
+    handles.append(Line2D([], [], color="k", lw=0.6, marker="_", ms=6))
+    labels.append(f"whisker: {whisker}")
+    axes[0][-1].legend(handles, labels, fontsize=7, loc="upper right")
     _banner(fig, banner)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
@@ -581,7 +758,8 @@ def plot_validation(
     *,
     banner: str = "",
 ) -> Figure:
-    """Dynamic against quasi-static: the selected design's curves, and every design's ratios."""
+    """Dynamic against quasi-static: the selected design's curves, and the ratios of every
+    design in ``frame`` (the title says whether that is the selected design alone)."""
     ordered = [c for c in anatomical(corridors) if c.name in curves]
     fig = Figure(figsize=(4.3 * len(ordered) + 4.8, 4.3))
     axes = fig.subplots(1, len(ordered) + 1, squeeze=False)[0]
@@ -618,7 +796,13 @@ def plot_validation(
     ax.axhline(1.0, color="0.6", lw=0.8)
     ax.set_xticks(x, names, rotation=20, fontsize=8)
     ax.set_ylabel("dynamic / quasi-static")
-    ax.set_title("ratios (every design validated)", fontsize=9)
+    n_designs = frame["eval"].nunique() if len(frame) else 0
+    ax.set_title(
+        "ratios (the selected design)"
+        if n_designs == 1 and bool(frame["selected"].all())
+        else f"ratios ({n_designs} designs validated)",
+        fontsize=9,
+    )
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(axis="y", alpha=0.3)
     _banner(fig, banner)

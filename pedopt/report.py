@@ -363,7 +363,7 @@ def _flags(sel: dict[str, Any], tables: dict[str, Any]) -> str:
     items = "".join(f"<li>{_e(f['message'])}</li>" for f in flags)
     return (
         f'<h3>Stiffness flags</h3><div class="warning" id="stiffness-flags"><strong>'
-        f"{len(flags)} flag(s)</strong><ul>{items}</ul></div><p class=\"note\">{rule}</p>"
+        f'{len(flags)} flag(s)</strong><ul>{items}</ul></div><p class="note">{rule}</p>'
     )
 
 

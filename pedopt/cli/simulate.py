@@ -201,6 +201,10 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from pedopt import plotting
 
-        fig = plotting.plot_moment_deflection(res, study.corridors[name], cfc=args.cfc)
+        corridor = study.corridors[name]
+        fig = plotting.plot_moment_deflection(res, corridor, cfc=args.cfc, speed_m_s=args.speed)
         print(f"plot: {plotting.save(fig, args.plot)}")
+        note = plotting.speed_note(corridor, args.speed)
+        if note:
+            print(f"note: the plot's {note}; the two are not like for like")
     return 0

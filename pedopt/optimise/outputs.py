@@ -118,8 +118,10 @@ def write_figures(
     chosen: int,
     sims: dict[str, Any],
     history: pd.DataFrame,
+    selected: dict[str, Any] | None = None,
 ) -> None:
-    """``pareto.png``, ``fits.png`` and ``convergence.png`` of a run."""
+    """``pareto.png``, ``fits.png`` and ``convergence.png`` of a run; ``selected`` (the
+    ``selected.json`` record) gives the fits their design id and per-panel metrics."""
     corridors = list(run.study.corridors.values())
     banner = plotting.provenance_banner(corridors)
     segment = run.study.segment
@@ -139,7 +141,13 @@ def write_figures(
         ),
     )
     plotting.save(fig, run.dir / "pareto.png")
-    fig = plotting.plot_fits(corridors, sims, cfc=run.settings.objectives.moment_filter_cfc)
+    fig = plotting.plot_fits(
+        corridors,
+        sims,
+        cfc=run.settings.objectives.moment_filter_cfc,
+        metrics=selected["per_configuration"] if selected else None,
+        design=selected["eval"] if selected else None,
+    )
     plotting.save(fig, run.dir / "fits.png")
     if len(history):
         title = f"{segment}: convergence ({run.stop_reason or 'running'})"
@@ -252,5 +260,5 @@ def write_outputs(run: Run) -> RunResult:
         "corridor_provenance": {n: c.provenance for n, c in run.study.corridors.items()},
     }
     atomic_write_json(run.dir / SELECTED, selected)
-    write_figures(run, evals, front, chosen, sims, history)
+    write_figures(run, evals, front, chosen, sims, history, selected)
     return RunResult(run.dir, run.study, run.settings, evals, front, selected, history)

@@ -112,10 +112,10 @@ def stiffness_flags(
         dx, dy = np.diff(x), np.diff(y)
         k = dy / dx
         unit = f"{yu}/{xu}"
-
-        def describe(j: int, unit: str = unit, xu: str = xu, yu: str = yu) -> str:
-            return f"segment {j + 1} ({k[j]:.4g} {unit}: {dy[j]:.4g} {yu} over {dx[j]:.4g} {xu})"
-
+        describe = [
+            f"segment {j + 1} ({k[j]:.4g} {unit}: {dy[j]:.4g} {yu} over {dx[j]:.4g} {xu})"
+            for j in range(len(k))
+        ]
         for j in range(len(k) - 1):
             soft, stiff = (j, j + 1) if k[j] <= k[j + 1] else (j + 1, j)
             ratio = float(k[stiff] / k[soft]) if k[soft] > 0 else math.inf
@@ -133,7 +133,7 @@ def stiffness_flags(
                     "ratio": ratio if math.isfinite(ratio) else None,
                     "limit": limit,
                     "message": (
-                        f"{name}: {describe(soft)} beside {describe(stiff)}: stiffness "
+                        f"{name}: {describe[soft]} beside {describe[stiff]}: stiffness "
                         f"ratio {ratio_text}, above {limit:g}"
                     ),
                 }
