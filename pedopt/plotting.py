@@ -76,7 +76,7 @@ MAX_LOG_TICKS = 7
 """At most this many labelled ticks on a log axis (more crowd a 4-inch panel)."""
 
 
-def log_ticks(lo: float, hi: float, *, at_least: int = 3) -> list[float]:
+def log_ticks(lo: float, hi: float, *, at_least: int = 2) -> list[float]:
     """Tick values of a log axis over ``[lo, hi]``: the sparsest mantissa progression that
     puts ``at_least`` ticks inside, every other decade when even decades crowd, and, for a
     span narrower than neighbouring 1..9 mantissas, evenly spaced values rounded to the

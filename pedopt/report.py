@@ -348,14 +348,15 @@ def _flags(sel: dict[str, Any], tables: dict[str, Any]) -> str:
     from pedopt.optimise.select import STIFFNESS_RATIO_LIMIT, stiffness_flags
 
     if "flags" in sel:
-        flags, limit, where = sel["flags"], sel.get("stiffness_ratio_limit"), "selected.json"
+        flags, limit = sel["flags"], sel.get("stiffness_ratio_limit")
+        where = "as listed in selected.json"
     else:
-        flags = stiffness_flags(tables)
-        limit, where = STIFFNESS_RATIO_LIMIT, "worked out by the report (older run)"
+        flags, limit = stiffness_flags(tables), STIFFNESS_RATIO_LIMIT
+        where = "worked out by the report: this run's selected.json predates the flags"
     rule = (
         f"Neighbouring segments of a characteristic whose stiffnesses (slopes) differ by more "
-        f"than a factor {_f(limit, 'g')} are flagged ({_e(where)}); the segment into the fixed "
-        "last point is not checked. Such a design is inside the bounds, but a plateau "
+        f"than a factor {_f(limit, 'g')} are flagged, {_e(where)}; the segment into the fixed "
+        "last point is not checked. A flagged design is inside the bounds, but a plateau "
         "followed by a jump is physically odd."
     )
     if not flags:

@@ -16,7 +16,13 @@ import pytest
 
 from pedopt.config import load_toml
 from pedopt.optimise.driver import Progress, execute, start_run
-from pedopt.optimise.select import extend_front, pareto_indices, select
+from pedopt.optimise.select import (
+    STIFFNESS_RATIO_LIMIT,
+    extend_front,
+    pareto_indices,
+    select,
+    stiffness_flags,
+)
 from pedopt.optimise.settings import load_settings
 
 W = (0.9, 0.1)
@@ -138,3 +144,47 @@ def test_selected_json_holds_the_member_the_rule_picks(quick_run):
     assert selected["f1"] == float(row["f1"]) and selected["f2"] == float(row["f2"])
     for name, value in selected["variables"].items():
         assert value == float(row[name]), name
+
+
+# ------------------------------------------------------------------ stiffness flags
+
+
+def _restraint(angles, moments):
+    return {"angle_rad": angles, "moment_Nm": moments, "damping_Nms": 1.0}
+
+
+def test_a_plateau_before_a_jump_is_flagged_with_its_numbers():
+    # slopes 100, 0 (plateau), 3760 Nm/rad; the last segment, into the fixed point, is a stop
+    chars = {"mid_restraint": _restraint([0, 0.1, 0.2, 0.3, 0.6], [0, 10, 10, 386, 5000])}
+    flags = stiffness_flags(chars)
+    assert [(f["segment"], f["neighbour"]) for f in flags] == [(2, 1), (2, 3)]
+    for f in flags:
+        assert f["characteristic"] == "mid_restraint" and f["ratio"] is None
+        assert f["stiffness"] == 0.0 and f["unit"] == "Nm/rad"
+        assert f["limit"] == STIFFNESS_RATIO_LIMIT
+        assert "ratio infinite" in f["message"]
+    assert flags[1]["neighbour_stiffness"] == pytest.approx(3760.0)
+    assert "376 Nm over 0.1 rad" in flags[1]["message"]
+    json.dumps(flags, allow_nan=False)  # selected.json stays strict JSON
+
+
+def test_progressive_stiffening_and_the_fixed_last_point_are_not_flagged():
+    # slopes 100, 200, 500 (ratios 2, 2.5); into the fixed point 16400 (ratio 33, left out)
+    chars = {"prox_restraint": _restraint([0, 0.1, 0.2, 0.3, 0.6], [0, 10, 30, 80, 5000])}
+    assert stiffness_flags(chars) == []
+
+
+def test_the_limit_is_a_strict_bound_on_the_ratio():
+    # slopes 100 and 400 Nm/rad: ratio 4
+    chars = {"distal_restraint": _restraint([0, 0.1, 0.2, 0.6], [0, 10, 50, 5000])}
+    (flag,) = stiffness_flags(chars, limit=3.9)
+    assert flag["ratio"] == pytest.approx(4.0) and (flag["segment"], flag["neighbour"]) == (1, 2)
+    assert stiffness_flags(chars, limit=4.1) == []
+
+
+def test_skin_tables_are_checked_in_their_own_units():
+    # 1e7 Pa/m then 1e4 Pa over 0.014 m (7.1e5 Pa/m): ratio 14; the stiffer segment comes first
+    skin = {"penetration_m": [0, 0.01, 0.024, 0.06], "stress_Pa": [0, 1e5, 1.1e5, 5e8]}
+    (flag,) = stiffness_flags({"skin": skin})
+    assert flag["unit"] == "Pa/m" and (flag["segment"], flag["neighbour"]) == (2, 1)
+    assert flag["ratio"] == pytest.approx(1e7 / (1e4 / 0.014))
