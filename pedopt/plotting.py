@@ -725,7 +725,7 @@ def plot_parameter_spread(
                 edgecolor="navy",
                 lw=1.2,
                 zorder=3,
-                label=f"{label}: points and 5-95 %",
+                label=f"{label}: dots, each design; box, 5-95 %",
             )
         else:
             offset = -0.25 + 0.5 * (k - 1) / max(len(groups) - 2, 1)

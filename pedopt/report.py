@@ -2,9 +2,12 @@
 
 ``pedopt report RUN_DIR [--out FILE.html]``: configuration summary, corridor provenance
 (with a prominent warning for reconstructed or synthetic corridors), Pareto front, fits,
-convergence, the selected design's variables and characteristics, its injury moments
-beside the paper's, and timings. The report only renders what the run directory holds:
-it never simulates (``pedopt report`` computes missing injury moments first, and says so).
+convergence, the selected design's variables and characteristics (with their
+stiffness-ratio flags), its injury moments beside the paper's, and timings. The report only
+renders what the run directory holds: it never simulates (``pedopt report`` computes
+missing injury moments first, and says so). ``pedopt validate`` and ``pedopt injury``
+re-render an existing ``report.html`` once their outputs are written
+(:func:`refresh_report`), so it does not go stale.
 """
 
 from __future__ import annotations

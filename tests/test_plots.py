@@ -291,3 +291,15 @@ def test_simulate_cli_prints_the_speed_note(tmp_path, capsys):
     assert "note: the plot's corridor at 1.5 m/s (test speed), simulated at 0.5 m/s" in out
     assert cli.main(args) == 0
     assert "note:" not in capsys.readouterr().out
+
+
+def test_parameter_spread_legend_says_what_dots_and_boxes_are():
+    rng = np.random.default_rng(1)
+    groups = {"near-optimal set": rng.uniform(0, 1, (40, 3)), "seeds": rng.uniform(0, 1, (4, 3))}
+    fig = plotting.plot_parameter_spread(
+        ["a", "b", "c"], groups, np.full(3, 0.5), truth=np.full(3, 0.4)
+    )
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert sorted(legend) == sorted(
+        ["near-optimal set: dots, each design; box, 5-95 %", "seeds", "selected design", "truth"]
+    )
