@@ -796,13 +796,12 @@ def plot_validation(
     ax.axhline(1.0, color="0.6", lw=0.8)
     ax.set_xticks(x, names, rotation=20, fontsize=8)
     ax.set_ylabel("dynamic / quasi-static")
-    n_designs = frame["eval"].nunique() if len(frame) else 0
-    ax.set_title(
-        "ratios (the selected design)"
-        if n_designs == 1 and bool(frame["selected"].all())
-        else f"ratios ({n_designs} designs validated)",
-        fontsize=9,
-    )
+    evals = list(dict.fromkeys(int(e) for e in frame["eval"]))
+    if len(evals) == 1:
+        who = "the selected design" if bool(frame["selected"].all()) else f"design {evals[0]}"
+    else:
+        who = f"{len(evals)} designs validated"
+    ax.set_title(f"ratios ({who})", fontsize=9)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(axis="y", alpha=0.3)
     _banner(fig, banner)

@@ -222,7 +222,11 @@ def _validation_frame(evals: list[int], selected: int) -> pd.DataFrame:
 
 @pytest.mark.parametrize(
     ("evals", "title"),
-    [([7], "ratios (the selected design)"), ([7, 9, 11], "ratios (3 designs validated)")],
+    [
+        ([7], "ratios (the selected design)"),
+        ([9], "ratios (design 9)"),
+        ([7, 9, 11], "ratios (3 designs validated)"),
+    ],
 )
 def test_validation_title_says_which_designs_were_validated(leg, evals, title):
     study, _ = leg
