@@ -263,15 +263,15 @@ over less than a decade has few labelled ticks), a wider one logarithmic."""
 
 
 def zoom_axis(ax: Any, which: str, values: np.ndarray) -> None:
-    """Fit ``ax``'s x or y axis to positive ``values`` with labelled ticks inside them:
-    linear with a 6 % margin when they span less than :data:`ZOOM_LOG_SPAN`, else log."""
+    """Fit ``ax``'s x or y axis to ``values`` with labelled ticks inside them: linear with
+    a 6 % margin when they span less than :data:`ZOOM_LOG_SPAN` (or reach 0), else log."""
     lo, hi = float(np.min(values)), float(np.max(values))
     axis, set_scale, set_lim = (
         (ax.xaxis, ax.set_xscale, ax.set_xlim)
         if which == "x"
         else (ax.yaxis, ax.set_yscale, ax.set_ylim)
     )
-    if hi < ZOOM_LOG_SPAN * lo:
+    if lo <= 0 or hi < ZOOM_LOG_SPAN * lo:
         set_scale("linear")
         pad = 0.06 * (hi - lo) if hi > lo else 0.05 * abs(hi) or 1.0
         set_lim(lo - pad, hi + pad)
@@ -354,6 +354,7 @@ def plot_pareto(
     for axis, lim in ((ax_all.xaxis, ax_all.get_xlim()), (ax_all.yaxis, ax_all.get_ylim())):
         label_log_axis(axis, *lim)
     ax_all.set_xlim(ax_all.get_xlim())
+    ax_all.set_ylim(ax_all.get_ylim())
     ax_all.set_ylabel("f2: mean |dynamic/static ratio - target| (dimensionless)", fontsize=9)
     ax_all.set_title("every evaluated design", fontsize=9)
     ax_front.set_ylabel("f2 (dimensionless)", fontsize=9)
@@ -478,7 +479,7 @@ def plot_convergence(history: pd.DataFrame, *, title: str, banner: str = "") -> 
         ax.set_xlabel("evaluations (DOE included)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        # few ticks, whole evaluations: five-digit counts crowd a third of the width
+        # few ticks, whole evaluations: six-digit counts overlapped at the default density
         ax.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
         ax.yaxis.set_major_locator(MaxNLocator(nbins=6))
     axes[0].set_yscale("log")

@@ -128,6 +128,19 @@ def test_pareto_has_labelled_ticks_inside_the_front():
     assert "4 designs" in ax_front.get_title()
 
 
+def test_a_front_over_decades_is_zoomed_on_log_axes_with_ticks_inside():
+    front = pd.DataFrame(
+        {"eval": [0, 1, 2, 3], "f1": [0.01, 0.03, 0.1, 0.5], "f2": [2.0, 0.2, 0.01, 0.001]}
+    )
+    fig = draw(plotting.plot_pareto(front, front, 2, n_doe=0, penalty=1e3, rule="knee", title="t"))
+    ax_front = fig.axes[1]
+    assert ax_front.get_xscale() == ax_front.get_yscale() == "log"
+    assert len(labelled_ticks(ax_front.xaxis, 0.01, 0.5)) >= 2
+    assert len(labelled_ticks(ax_front.yaxis, 0.001, 2.0)) >= 2
+    assert overlapping_labels(fig, ax_front.xaxis) == []
+    assert overlapping_labels(fig, ax_front.yaxis) == []
+
+
 # ------------------------------------------------------------------ convergence
 
 
