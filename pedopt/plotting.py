@@ -97,9 +97,9 @@ def log_ticks(lo: float, hi: float, *, at_least: int = 2) -> list[float]:
     return [lo, hi]
 
 
-def label_log_axis(axis: Any, lo: float, hi: float) -> None:
+def label_log_axis(axis: Any, lo: float, hi: float, *, at_least: int = 2) -> None:
     """Labelled ticks from :func:`log_ticks` on a log ``axis`` (minor ticks unlabelled)."""
-    axis.set_major_locator(FixedLocator(log_ticks(lo, hi)))
+    axis.set_major_locator(FixedLocator(log_ticks(lo, hi, at_least=at_least)))
     axis.set_major_formatter(FuncFormatter(_tick_text))
     axis.set_minor_formatter(NullFormatter())
 
@@ -352,7 +352,7 @@ def plot_pareto(
     zoom_axis(ax_front, "x", fs.f1.to_numpy(float))
     zoom_axis(ax_front, "y", f2(fs.f2))
     for axis, lim in ((ax_all.xaxis, ax_all.get_xlim()), (ax_all.yaxis, ax_all.get_ylim())):
-        label_log_axis(axis, *lim)
+        label_log_axis(axis, *lim, at_least=3)  # a wide panel: room for 1-2-5
     ax_all.set_xlim(ax_all.get_xlim())
     ax_all.set_ylim(ax_all.get_ylim())
     ax_all.set_ylabel("f2: mean |dynamic/static ratio - target| (dimensionless)", fontsize=9)
