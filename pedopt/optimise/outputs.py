@@ -12,7 +12,12 @@ import pandas as pd
 from pedopt import plotting, rating
 from pedopt.io import atomic_write_csv, atomic_write_json
 from pedopt.objectives import rate_designs
-from pedopt.optimise.select import pareto_indices, select
+from pedopt.optimise.select import (
+    STIFFNESS_RATIO_LIMIT,
+    pareto_indices,
+    select,
+    stiffness_flags,
+)
 from pedopt.optimise.settings import OptimiseSettings
 from pedopt.rundir import COLUMNS_FILE, DOE, DOE_Q2, EVALUATIONS, HISTORY, PARETO, SELECTED
 from pedopt.sim.simulate import simulate
@@ -113,8 +118,10 @@ def write_figures(
     chosen: int,
     sims: dict[str, Any],
     history: pd.DataFrame,
+    selected: dict[str, Any] | None = None,
 ) -> None:
-    """``pareto.png``, ``fits.png`` and ``convergence.png`` of a run."""
+    """``pareto.png``, ``fits.png`` and ``convergence.png`` of a run; ``selected`` (the
+    ``selected.json`` record) gives the fits their design id and per-panel metrics."""
     corridors = list(run.study.corridors.values())
     banner = plotting.provenance_banner(corridors)
     segment = run.study.segment
@@ -134,7 +141,13 @@ def write_figures(
         ),
     )
     plotting.save(fig, run.dir / "pareto.png")
-    fig = plotting.plot_fits(corridors, sims, cfc=run.settings.objectives.moment_filter_cfc)
+    fig = plotting.plot_fits(
+        corridors,
+        sims,
+        cfc=run.settings.objectives.moment_filter_cfc,
+        metrics=selected["per_configuration"] if selected else None,
+        design=selected["eval"] if selected else None,
+    )
     plotting.save(fig, run.dir / "fits.png")
     if len(history):
         title = f"{segment}: convergence ({run.stop_reason or 'running'})"
@@ -242,8 +255,10 @@ def write_outputs(run: Run) -> RunResult:
         "rating": rating_record(run),
         "variables": dict(zip(space.names, x.tolist(), strict=True)),
         "characteristics": chars.tables(0, space.restraints),
+        "stiffness_ratio_limit": STIFFNESS_RATIO_LIMIT,
+        "flags": stiffness_flags(chars.tables(0, space.restraints)),
         "corridor_provenance": {n: c.provenance for n, c in run.study.corridors.items()},
     }
     atomic_write_json(run.dir / SELECTED, selected)
-    write_figures(run, evals, front, chosen, sims, history)
+    write_figures(run, evals, front, chosen, sims, history, selected)
     return RunResult(run.dir, run.study, run.settings, evals, front, selected, history)
