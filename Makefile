@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNARGS ?=
 
-.PHONY: venv test lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
+.PHONY: venv test docs lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
 
 venv: $(STAMP)
 
@@ -19,14 +19,20 @@ $(STAMP): pyproject.toml
 		$(PYTHON) -m venv $(VENV); \
 	fi
 	@$(BIN)/python -m pip install --quiet --upgrade pip
-	@$(BIN)/python -m pip install --quiet -e '.[test,dask,rating,uncertainty]'
+	@$(BIN)/python -m pip install --quiet -e '.[test,dask,rating,uncertainty,docs]'
 	@touch $(STAMP)
 	@echo "installed pedopt into $(VENV)"
 
 test: $(STAMP)
 	$(BIN)/ruff check pedopt tests corridors tools
 	$(BIN)/ruff format --check pedopt tests corridors tools
+	@$(MAKE) --no-print-directory docs
 	$(BIN)/python -m pytest
+
+# The user guide (docs/, mkdocs.yml) as a site in site/: strict, so a broken link, a page
+# missing from the nav or a nav entry without its page fails the build. Open site/index.html.
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict --quiet --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check pedopt tests corridors tools
