@@ -438,9 +438,13 @@ def run_bench(
     return record
 
 
-# ---------------------------------------------------------------------- the README table
+# ---------------------------------------------------------------------- the docs page's table
 
-README_SECTION = "## Performance"
+PERFORMANCE_PAGE = "docs/performance.md"
+"""The page whose generated block ``pedopt bench --readme`` rewrites (the README links to it)."""
+BLOCK_BEGIN = "<!-- pedopt bench --readme: generated from benchmarks/results.json; begin -->"
+BLOCK_END = "<!-- pedopt bench --readme: end -->"
+SECTION_HEADING = "## The latest bench"
 
 
 def _load(rec: dict[str, Any]) -> str:
@@ -462,12 +466,12 @@ def _row(r: dict[str, Any], batch: int) -> dict[str, Any]:
 
 
 def performance_section(rec: dict[str, Any]) -> str:
-    """The README's performance section, written from a bench record (results.json)."""
+    """The performance page's generated block, written from a bench record (results.json)."""
     sims = rec["simulator"]
     batches = [row["batch"] for row in sims[0]["results"]]
     top = batches[-1]
     lines = [
-        README_SECTION,
+        SECTION_HEADING,
         "",
         "Written by `pedopt bench --readme` from `benchmarks/results.json`, which `make bench`",
         f"wrote on {rec['started']} ({rec['machine']['cpus']} cores, shared; load average",
@@ -578,12 +582,21 @@ def performance_section(rec: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_readme_section(readme: Path, rec: dict[str, Any]) -> None:
-    """Replace the README's performance section (up to the next ``## `` heading)."""
+def write_performance_block(page: Path, rec: dict[str, Any]) -> None:
+    """Replace the text between the page's two generated-block markers; keep the rest.
+
+    Raises :class:`~pedopt.errors.UserError` when a marker is missing or out of order, so
+    a hand-edited page is never half rewritten.
+    """
+    from pedopt.errors import UserError
     from pedopt.io import atomic_write_text
 
-    text = readme.read_text(encoding="utf-8")
-    start = text.index(README_SECTION + "\n")
-    end = text.find("\n## ", start + len(README_SECTION))
-    end = len(text) if end < 0 else end + 1
-    atomic_write_text(readme, text[:start] + performance_section(rec) + "\n" + text[end:])
+    text = page.read_text(encoding="utf-8")
+    start, end = text.find(BLOCK_BEGIN), text.find(BLOCK_END)
+    if start < 0 or end < start:
+        raise UserError(
+            f"{page}: expected the lines {BLOCK_BEGIN!r} and then {BLOCK_END!r} around the "
+            "generated bench block"
+        )
+    head = text[: start + len(BLOCK_BEGIN)]
+    atomic_write_text(page, head + "\n" + performance_section(rec) + text[end:])

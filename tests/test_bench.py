@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from types import SimpleNamespace
@@ -13,6 +14,7 @@ import pytest
 from pedopt import bench
 from pedopt.bench import profile_generation, simulator_throughput
 from pedopt.config import repo_root
+from pedopt.errors import UserError
 
 # a batch of n designs "takes" 4 ms + 1 ms per design, times a factor per repeat
 FACTORS = (1.0, 3.0, 1.2)  # the median repeat is the third: 1.2 x
@@ -203,9 +205,9 @@ def _record() -> dict:
     }
 
 
-def test_readme_section_is_written_from_the_record(tmp_path):
+def test_performance_block_is_written_from_the_record(tmp_path):
     text = bench.performance_section(_record())
-    assert text.startswith("## Performance\n")
+    assert text.startswith(bench.SECTION_HEADING + "\n")
     assert "load average\n1.2 at the start and 1.5 at the end" in text
     assert "| leg_mid_span | 4 | 2800 | 500 | 3100 | 1033 | 3.00x | 3.00x | 0e+00 |" in text
     assert "tibia (example)" in text
@@ -213,16 +215,37 @@ def test_readme_section_is_written_from_the_record(tmp_path):
     assert "| >= 3000 /s | yes |" in text
     assert "| <= 1.5 ms | **no**: 1.33x the target |" in text
     assert "| <= 10 s | **no**: 1.25x the target |" in text
-    readme = tmp_path / "README.md"
-    readme.write_text("# x\n\n## Before\nkept\n\n## Performance\nold table\n\n## After\nkept too\n")
-    bench.write_readme_section(readme, _record())
-    out = readme.read_text()
-    assert "old table" not in out and out.count("## Performance") == 1
-    assert out.startswith("# x\n\n## Before\nkept\n\n## Performance\n")
-    assert out.endswith("\n## After\nkept too\n")
+    page = tmp_path / "performance.md"
+    before = f"# Performance\n\nkept\n\n{bench.BLOCK_BEGIN}\n"
+    after = f"{bench.BLOCK_END}\n\n## After\nkept too\n"
+    page.write_text(before + "## The latest bench\nold table\n" + after)
+    bench.write_performance_block(page, _record())
+    out = page.read_text()
+    assert "old table" not in out and out.count(bench.SECTION_HEADING) == 1
+    assert out == before + text + after
+    bench.write_performance_block(page, _record())  # a second run changes nothing
+    assert page.read_text() == out
 
 
-def test_readme_section_states_the_calibration_and_validation_targets():
+def test_performance_block_needs_both_markers(tmp_path):
+    page = tmp_path / "performance.md"
+    for text in ("# Performance\n", f"{bench.BLOCK_END}\n{bench.BLOCK_BEGIN}\n"):
+        page.write_text(text)
+        with pytest.raises(UserError, match="generated bench block"):
+            bench.write_performance_block(page, _record())
+        assert page.read_text() == text
+
+
+def test_the_shipped_performance_page_is_the_record_s():
+    """docs/performance.md holds what ``pedopt bench --readme`` writes from the shipped record."""
+    record = json.loads((repo_root() / "benchmarks" / "results.json").read_text())
+    page = (repo_root() / bench.PERFORMANCE_PAGE).read_text()
+    assert page.count(bench.BLOCK_BEGIN) == 1 and page.count(bench.BLOCK_END) == 1
+    block = page.split(bench.BLOCK_BEGIN + "\n")[1].split(bench.BLOCK_END)[0]
+    assert block == bench.performance_section(record)
+
+
+def test_performance_block_states_the_calibration_and_validation_targets():
     median = {
         "wall_s": 38.0,
         "doe_s": 6.0,

@@ -24,14 +24,14 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("corridors", "check, show, import, build and plot response corridors"),
     ("simulate", "simulate bending tests of one or more designs"),
     ("optimise", "calibrate a segment (Kriging DOE + NSGA-II)"),
-    ("injury", "restraint moments at 50%% fracture risk of a run's design(s)"),
+    ("injury", "restraint moments at 50% fracture risk of a run's design(s)"),
     ("uncertainty", "spread, Sobol' indices and identifiability of a run's injury moments"),
     ("validate", "a run's design(s) at test speed and quasi-statically, against the 1.69 ratio"),
     ("export", "export a design's characteristics (JSON or MADYMO XML)"),
     ("report", "write a self-contained HTML report of a run"),
     ("bench", "measure simulator and calibration speed"),
 )
-"""(command, one-line help); the module ``pedopt.cli.<command>`` implements it."""
+"""(command, one-line help, plain text); the module ``pedopt.cli.<command>`` implements it."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -56,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, help_text in COMMANDS:
         module = importlib.import_module(f"pedopt.cli.{name}")
-        module.register(sub.add_parser(name, help=help_text, description=help_text))
+        # help= is %-formatted by argparse and description= is not: escape the one only
+        module.register(
+            sub.add_parser(name, help=help_text.replace("%", "%%"), description=help_text)
+        )
     return parser
 
 

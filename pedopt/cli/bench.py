@@ -11,6 +11,11 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def register(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Measure simulator and calibration speed (minutes) and write the record --out. "
+        "With --readme, measure nothing and rewrite the generated block of "
+        "docs/performance.md from that record instead."
+    )
     p.add_argument("--configuration", default="leg_mid_span")
     p.add_argument(
         "--all",
@@ -33,13 +38,14 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--readme",
         action="store_true",
-        help="measure nothing: rewrite the README's performance section from --out",
+        help="measure nothing: rewrite the generated block of docs/performance.md (the "
+        "performance page the README links to) from the record --out",
     )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from pedopt.bench import bench_cases, run_bench, write_readme_section
+    from pedopt.bench import PERFORMANCE_PAGE, bench_cases, run_bench, write_performance_block
     from pedopt.io import check_writable
 
     if args.readme:
@@ -50,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out)
         if not out.is_file():
             raise UserError(f"--out {out} does not exist; expected a results.json of pedopt bench")
-        write_readme_section(REPO / "README.md", json.loads(out.read_text()))
-        print(f"README.md performance section written from {out}")
+        write_performance_block(REPO / PERFORMANCE_PAGE, json.loads(out.read_text()))
+        print(f"{PERFORMANCE_PAGE}: the generated bench block written from {out}")
         return 0
     check_writable(args.out, option="--out")
     run_bench(
