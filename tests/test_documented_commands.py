@@ -1,11 +1,13 @@
-"""Every command line the README and the ``--help`` texts show is run here, with its options.
+"""Every command line the README, the docs pages and the ``--help`` texts show is run here.
 
 :data:`CASES` is the list of command lines this module runs (in-process, through
-:func:`pedopt.cli.main`). ``test_every_documented_option_is_run`` reads the
-README's fenced blocks and every ``--help`` text, and fails when a documented
-``pedopt`` command or option is not among them: documenting a command without a
-test fails ``make test``. Expensive runs (one quick calibration, a handful of tiny
-ones) are made once per module and shared by the cases that read them.
+:func:`pedopt.cli.main`). ``test_every_documented_option_is_run`` reads the fenced
+blocks of README.md and of every page under docs/, and every ``--help`` text, and fails
+when a documented ``pedopt`` command or option is not among them: documenting a command
+without a test fails ``make test``. The ``make`` lines of the same blocks are parsed
+against the Makefile (each target and variable must exist there). Expensive runs (one
+quick calibration, a handful of tiny ones) are made once per module and shared by the
+cases that read them.
 
 The failure modes of the command line (bad files, unwritable outputs) are tested
 here too; those of ``optimise`` (Ctrl-C, full disk, finished runs) are in
@@ -42,6 +44,8 @@ from pedopt.optimise.driver import Run
 from pedopt.optimise.settings import load_settings
 
 README = repo_root() / "README.md"
+DOC_PAGES = (README, *sorted((repo_root() / "docs").rglob("*.md")))
+"""Every text whose fenced command lines are checked: the README and the user guide."""
 OPTION = re.compile(r"--[a-z][a-z0-9-]*")
 WITH_ACTIONS = ("model", "corridors")  # commands whose second word is an action
 
@@ -436,7 +440,7 @@ CASES: dict[str, Case] = {
     "corridors build own configuration": Case(
         "corridors build --specimens {femur_specimens} --configuration femur_pivot_pad "
         "--segment femur --location mid_span --ram-position 0.5 --quantity force "
-        "--reference-length-mm 320 --method pointwise --failure-moment 450 "
+        "--abscissa deflection --reference-length-mm 320 --method pointwise --failure-moment 450 "
         "--bottoming-out-mm 0 --ram-speed-m-s 1.0 --synthetic --citation 'example curves' "
         "--out-dir {tmp}/femur_built",
         check_femur_built,
@@ -763,12 +767,17 @@ def usage(words: list[str]) -> set[tuple[str, str]]:
     return {(c, o) for c in commands for o in options | {""}}
 
 
+def _page_name(page: Path) -> str:
+    return str(page.relative_to(repo_root()))
+
+
 def documented() -> dict[str, set[tuple[str, str]]]:
-    """Where each documented (command, option) pair is shown: README or a --help text."""
+    """Where each documented (command, option) pair is shown: a page or a --help text."""
     found: dict[str, set[tuple[str, str]]] = {}
-    for block in _fenced_blocks(README.read_text()):
-        for line in command_lines(block):
-            found.setdefault("README.md", set()).update(usage(line.split()[1:]))
+    for page in DOC_PAGES:
+        for block in _fenced_blocks(page.read_text()):
+            for line in command_lines(block):
+                found.setdefault(_page_name(page), set()).update(usage(line.split()[1:]))
     for text_name, text in _help_texts().items():
         for line in command_lines(text):
             found.setdefault(text_name, set()).update(usage(line.split()[1:]))
@@ -798,8 +807,10 @@ def exercised(paths: dict[str, Path]) -> set[tuple[str, str]]:
 
 def test_every_documented_option_is_run(paths: dict[str, Path]) -> None:
     shown = documented()
-    assert len(shown["README.md"]) > 40, "README parsing found too few command lines"
+    pages = [_page_name(page) for page in DOC_PAGES]
+    assert sum(len(shown.get(page, ())) for page in pages) > 40, "too few command lines found"
     assert ("optimise", "--seed") in shown["README.md"]
+    assert ("corridors build", "--reference-mass-kg") in shown["docs/bring-your-own-data.md"]
     assert ("optimise", "--seed") in shown["pedopt optimise --help"]  # its examples
     runs = exercised(paths)
     missing = []
@@ -811,6 +822,64 @@ def test_every_documented_option_is_run(paths: dict[str, Path]) -> None:
                     continue
             missing.append(f"{where}: pedopt {command} {option}".rstrip())
     assert not missing, "documented but not run by CASES:\n" + "\n".join(missing)
+
+
+MAKE_ASSIGNMENT = re.compile(r"([A-Z][A-Z0-9_]*)=")
+
+
+def make_lines(text: str) -> list[list[str]]:
+    """``make ...`` lines of a text's fenced blocks, as words (comments dropped)."""
+    lines = []
+    for block in _fenced_blocks(text):
+        for raw in block.splitlines():
+            if raw.split()[:1] == ["make"]:
+                lines.append(shlex.split(re.sub(r"\s#\s.*$", "", raw))[1:])
+    return lines
+
+
+def makefile_names() -> tuple[set[str], set[str]]:
+    """The Makefile's targets and the variables it reads."""
+    text = (repo_root() / "Makefile").read_text()
+    targets = set(re.findall(r"^([a-z][a-z0-9-]*):", text, flags=re.M))
+    variables = set(re.findall(r"\$\(([A-Z][A-Z0-9_]*)\)", text))
+    return targets, variables
+
+
+def make_problems(words: list[str], targets: set[str], variables: set[str]) -> list[str]:
+    """What is wrong with one documented ``make`` line: unknown targets or variables."""
+    problems = []
+    for word in words:
+        assignment = MAKE_ASSIGNMENT.match(word)
+        if assignment:
+            if assignment.group(1) not in variables:
+                problems.append(f"variable {assignment.group(1)}")
+        elif not word.startswith("-") and word not in targets:
+            problems.append(f"target {word}")
+    return problems
+
+
+def test_every_documented_make_line_names_real_targets_and_variables() -> None:
+    targets, variables = makefile_names()
+    found, problems = 0, []
+    for page in DOC_PAGES:
+        for words in make_lines(page.read_text()):
+            found += 1
+            for problem in make_problems(words, targets, variables):
+                problems.append(f"{_page_name(page)}: make {' '.join(words)}: no {problem}")
+    assert found >= 5, "too few make lines found"
+    assert not problems, "\n".join(problems)
+
+
+def test_the_make_check_notices_a_target_or_variable_the_makefile_lacks() -> None:
+    targets, variables = makefile_names()
+    assert make_lines("```sh\nmake optimise-leg RUNARGS='--seed 5'   # a comment\n```\n") == [
+        ["optimise-leg", "RUNARGS=--seed 5"]
+    ]
+    assert make_problems(["optimise-leg", "RUNARGS=--seed 5"], targets, variables) == []
+    assert make_problems(["optimise-legs", "RUNARG=x"], targets, variables) == [
+        "target optimise-legs",
+        "variable RUNARG",
+    ]
 
 
 def test_the_coverage_check_notices_an_undocumented_test_gap(paths: dict[str, Path]) -> None:
@@ -831,7 +900,7 @@ def test_readme_links_stay_inside_the_repository() -> None:
     text = README.read_text()
     links = re.findall(r"\]\(([^)#\s]+)\)", text)
     local = [link for link in links if not re.match(r"[a-z]+://", link)]
-    assert "docs/literature-facts.md" in local
+    assert "docs/literature-facts.md" in local and "docs/getting-started.md" in local
     for link in local:
         target = (README.parent / link).resolve()
         assert target.is_relative_to(repo_root().resolve()), link
