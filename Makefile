@@ -32,7 +32,7 @@ test: $(STAMP)
 # The user guide (docs/, mkdocs.yml) as a site in site/: strict, so a broken link, a page
 # missing from the nav or a nav entry without its page fails the build. Open site/index.html.
 docs: $(STAMP)
-	$(BIN)/mkdocs build --strict --quiet --site-dir site
+	$(BIN)/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check pedopt tests corridors tools

@@ -106,7 +106,11 @@ def test_the_docs_build_is_strict():
     for key in ("omitted_files", "not_found", "unrecognized_links", "anchors"):
         assert re.search(rf"^\s+{key}: warn$", text, flags=re.M), key
     make = (ROOT / "Makefile").read_text()
-    assert "mkdocs build --strict" in make
+    build = re.findall(r"^\t.*mkdocs build.*$", make, flags=re.M)
+    assert len(build) == 1 and "--strict" in build[0]
+    # --quiet drops warnings below the logger's level, so strict mode never counts them
+    # (a build without docs/model.md passed with it)
+    assert "--quiet" not in build[0] and " -q" not in build[0]
     assert re.search(r"^test:.*\n(\t.*\n)*\t@\$\(MAKE\) --no-print-directory docs$", make, re.M)
 
 
