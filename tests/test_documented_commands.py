@@ -728,7 +728,8 @@ def test_documented_command(name: str, paths: dict[str, Path], shared: dict[str,
 
 # ------------------------------------------------------------------ the README is covered
 def _fenced_blocks(text: str) -> list[str]:
-    return re.findall(r"^```[^\n]*\n(.*?)^```", text, flags=re.M | re.S)
+    # an indented fence (inside a list item) counts too: its commands are shown all the same
+    return re.findall(r"^[ \t]*```[^\n]*\n(.*?)^[ \t]*```", text, flags=re.M | re.S)
 
 
 def command_lines(text: str) -> list[str]:
