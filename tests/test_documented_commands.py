@@ -810,7 +810,8 @@ def test_every_documented_option_is_run(paths: dict[str, Path]) -> None:
     shown = documented()
     pages = [_page_name(page) for page in DOC_PAGES]
     assert sum(len(shown.get(page, ())) for page in pages) > 40, "too few command lines found"
-    assert ("optimise", "--seed") in shown["README.md"]
+    assert ("simulate", "--location") in shown["README.md"]
+    assert ("optimise", "--seed") in shown["docs/optimisation.md"]
     assert ("corridors build", "--reference-mass-kg") in shown["docs/bring-your-own-data.md"]
     assert ("optimise", "--seed") in shown["pedopt optimise --help"]  # its examples
     runs = exercised(paths)
