@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNARGS ?=
 
-.PHONY: venv test test-all lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
+.PHONY: venv test test-all docs lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
 
 venv: $(STAMP)
 
@@ -15,24 +15,31 @@ $(STAMP): pyproject.toml
 	@if test -x $(BIN)/python; then \
 		echo "reinstalling into $(VENV) (pyproject.toml changed)…"; \
 	else \
-		echo "installing into $(VENV) (first run only, about a minute)…"; \
+		echo "installing into $(VENV) (first run only, about two minutes)…"; \
 		$(PYTHON) -m venv $(VENV); \
 	fi
 	@$(BIN)/python -m pip install --quiet --upgrade pip
-	@$(BIN)/python -m pip install --quiet -e '.[test,dask,rating,uncertainty]'
+	@$(BIN)/python -m pip install --quiet -e '.[test,dask,rating,uncertainty,docs]'
 	@touch $(STAMP)
 	@echo "installed pedopt into $(VENV)"
 
 test: $(STAMP)
 	$(BIN)/ruff check pedopt tests corridors tools
 	$(BIN)/ruff format --check pedopt tests corridors tools
+	@$(MAKE) --no-print-directory docs
 	$(BIN)/python -m pytest -m "not slow"
 
 # everything, the slow tier included (the longer physics and end-to-end checks)
 test-all: $(STAMP)
 	$(BIN)/ruff check pedopt tests corridors tools
 	$(BIN)/ruff format --check pedopt tests corridors tools
+	@$(MAKE) --no-print-directory docs
 	$(BIN)/python -m pytest
+
+# The user guide (docs/, mkdocs.yml) as a site in site/: strict, so a broken link, a page
+# missing from the nav or a nav entry without its page fails the build. Open site/index.html.
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check pedopt tests corridors tools
