@@ -59,3 +59,4 @@ nav:
   - Engineering notes:
       - About these notes: notes/index.md
       - Where the time goes: notes/where-the-time-goes.md
+      - Input checking: notes/input-checking.md

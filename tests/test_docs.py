@@ -12,8 +12,6 @@ import re
 import sys
 from pathlib import Path
 
-import pytest
-
 from pedopt import cli
 from pedopt.config import repo_root
 
@@ -82,11 +80,6 @@ def test_the_readme_is_short_and_links_the_guide():
     assert "RECONSTRUCTED" in text and "make docs" in text
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pedopt/cli/injury.py's description writes 50%%-risk, and a description is not "
-    "%-formatted: it should read 50%-risk",
-)
 def test_no_help_text_shows_a_doubled_percent():
     assert "%%" not in _tool().reference()
 

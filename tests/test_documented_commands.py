@@ -1013,7 +1013,9 @@ def test_make_says_it_is_installing(tmp_path):
         text=True,
     )
     assert first.returncode == 0, first.stderr
-    assert first.stdout.splitlines()[0] == "installing into .venv (first run only, about two minutes)…"
+    assert (
+        first.stdout.splitlines()[0] == "installing into .venv (first run only, about two minutes)…"
+    )
     again = subprocess.run(
         ["make", "--no-print-directory", "venv"], cwd=tmp_path, capture_output=True, text=True
     )

@@ -10,7 +10,7 @@ from pedopt.cli.common import add_run_sources, positive_float
 
 def register(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "Simulate a calibrated design until the segment moment reaches the 50%%-risk "
+        "Simulate a calibrated design until the segment moment reaches the 50%-risk "
         "fracture moment of each configuration, and report the moment in the Cardan "
         "restraint closest to the impact (the seed paper's injury criteria)."
     )
