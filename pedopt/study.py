@@ -1,6 +1,6 @@
 """A calibration study: one model file, its configurations (rig + corridor each), the space.
 
-A study file (README, "Study files") binds a segment model to one or more
+A study file (docs/rigs-and-studies.md, "Study files") binds a segment model to one or more
 configurations, each a rig file with an optional loading position and a
 corridor. ``leg`` and ``thigh`` name the shipped studies in ``configs/studies/``.
 Configurations whose corridor is absent from the corridor folder are left out,

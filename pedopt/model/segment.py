@@ -1,7 +1,7 @@
 """Read a segment model file: sections, joints, contact surface, skin, restraints, bounds.
 
 A model file describes one specimen as a planar chain of 2 to 8 rigid sections
-joined by pin joints with Cardan restraints (see the README, "Model files", for
+joined by pin joints with Cardan restraints (see docs/rigs-and-studies.md, "Model files", for
 every field). Lengths in the file are in millimetres unless a key says
 otherwise; the resolved model is in SI units. Every rule a file breaks raises a
 :class:`ModelFileError` naming the file, the field and the rule.

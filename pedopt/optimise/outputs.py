@@ -184,7 +184,8 @@ def column_dictionary(columns: list[str], space: Any, configurations: list[str])
         if col in fixed:
             unit, meaning = fixed[col]
         elif col in space.names:
-            unit, meaning = space.units(col), "decision variable (README, Decision variables)"
+            unit = space.units(col)
+            meaning = "decision variable (docs/optimisation.md, Decision variables)"
         else:
             name = next((n for n in configurations if col.startswith(f"{n}_")), None)
             metric = col[len(name) + 1 :] if name else ""

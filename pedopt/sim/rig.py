@@ -1,9 +1,9 @@
 """Test rigs: read a rig file, and lay a segment model out on it as plain arrays.
 
-A rig file describes one bending set-up (README, "Rig files"): the supports
-(rollers on plates, or pivots with or without a free axial bearing), the
-loading (a three-point ram or a four-point two-nosed impactor), an optional
-pad, the prescribed motion and what is measured. :func:`build_rig` resolves a
+A rig file describes one bending set-up (docs/rigs-and-studies.md, "Rig files"; its
+physics in docs/model.md): the supports (rollers on plates, or pivots with or without a
+free axial bearing), the loading (a three-point ram or a four-point two-nosed impactor),
+an optional pad, the prescribed motion and what is measured. :func:`build_rig` resolves a
 model on a rig into a :class:`Rig`: SI arrays in rig coordinates, ``u`` along
 the specimen (model +Z, proximal to distal) and ``w`` in the loading direction
 (gravity along +w). The specimen is turned in the plane so that its two support

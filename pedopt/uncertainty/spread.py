@@ -114,7 +114,7 @@ def spread_table(
 
 
 def interval_text(value: float, low: float, high: float) -> str:
-    """The README's form: '265 Nm (5-95 %: 240-290)'."""
+    """The docs' form: '265 Nm (5-95 %: 240-290)'."""
     if not math.isfinite(value):
         return "not reached"
     if not (math.isfinite(low) and math.isfinite(high)):
