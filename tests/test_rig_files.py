@@ -1,0 +1,720 @@
+"""Every field of a rig file, from the text a user writes to the physics it must produce.
+
+Each test takes the text of the shipped leg rig file (or, for what a skinned specimen
+cannot carry, a pad or a two-nosed impactor, the text of a made-up rig on a straight
+bone), changes one option in that text, reads it the way pedopt does (load_rig_spec and
+build_rig, a study file, or ``pedopt simulate --study``) and checks what the option must
+do to the physics: the forces of the numpy engine at a chosen state, against the same
+forces worked out here by hand from the numbers written in the file, or the motion of a
+short simulation. An option that is read and then ignored, or applied with the wrong
+sign or at the wrong point, fails its test (issue 20: a sliding roller's friction at
+the axle and an axial stop's gap of the wrong sign escaped every test before).
+
+States: ``du``/``dw`` move the whole specimen rigidly from where prepare() starts it,
+``vu``/``vw`` give it that rigid velocity, so every force below has a closed form. With
+``touching=False`` the impactor starts 5 mm short of the skin, so only the supports act.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from simcases import (
+    BOTTOMING,
+    REPO,
+    four_point_rig_dict,
+    pivot_pad_rig_dict,
+    shipped,
+    shipped_model_dict,
+    uniform_model_dict,
+    write,
+)
+
+from pedopt import cli
+from pedopt.model import ParameterSpace, load_segment
+from pedopt.model.segment import ModelFileError, SegmentModel
+from pedopt.model.space import Characteristics
+from pedopt.sim import numpy_engine
+from pedopt.sim.rig import Rig, build_rig, load_rig_spec
+from pedopt.sim.simulate import prepare, simulate
+from pedopt.sim.types import Problem, SimOptions
+from pedopt.study import load_study
+
+LEG_TEXT = (REPO / "configs" / "rigs" / "ivarsson_leg.toml").read_text()
+STUDY_TEXT = (REPO / "configs" / "studies" / "leg.toml").read_text()
+CLEAR_M = 0.005  # impactor start short of the skin for support-only states
+MM = 1e-3
+B = 4  # bodies of the shipped leg and of the straight test bone
+
+
+# --------------------------------------------------------------------------- the text
+
+
+def set_option(text: str, table: str, key: str, value: str | None) -> str:
+    """``text`` with ``key = value`` (TOML) in ``[table]`` ('' for the top level).
+
+    An existing key is replaced (``None`` removes it); a missing one is added under the
+    table's header (the table is appended when the file has none).
+    """
+    lines = text.splitlines()
+    section, header, hits = "", None, []
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s.startswith("["):
+            section = s.strip("[]").strip()
+            header = i if section == table else header
+        elif section == table and re.match(rf"{re.escape(key)}\s*=", s):
+            hits.append(i)
+    assert len(hits) <= 1, f"{key} appears {len(hits)} times in [{table}]"
+    if hits:
+        if value is None:
+            del lines[hits[0]]
+        else:
+            lines[hits[0]] = f"{key} = {value}"
+        return "\n".join(lines) + "\n"
+    assert value is not None, f"no {key} in [{table}] to remove"
+    if table == "":
+        lines.insert(0, f"{key} = {value}")
+    elif header is None:
+        lines += ["", f"[{table}]", f"{key} = {value}"]
+    else:
+        lines.insert(header + 1, f"{key} = {value}")
+    return "\n".join(lines) + "\n"
+
+
+def edit(text: str, *changes: tuple[str, str, str | None]) -> str:
+    for table, key, value in changes:
+        text = set_option(text, table, key, value)
+    return text
+
+
+def toml_text(data: dict) -> str:
+    """A made-up rig's dict as a rig file's text, one ``key = value`` line per field."""
+    top = [f"{k} = {json.dumps(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    tables = [
+        "\n".join([f"[{name}]", *(f"{k} = {json.dumps(v)}" for k, v in table.items())])
+        for name, table in data.items()
+        if isinstance(table, dict)
+    ]
+    return "\n\n".join(["\n".join(top), *tables]) + "\n"
+
+
+def leg(*changes: tuple[str, str, str | None]) -> str:
+    """The shipped leg rig file's text with some options changed."""
+    return edit(LEG_TEXT, *changes)
+
+
+def from_text(
+    tmp_path: Path,
+    text: str,
+    model: SegmentModel | None = None,
+    location: str = "mid_span",
+    name: str = "rig",
+) -> Rig:
+    """Write the rig text to a file and read it back as pedopt does."""
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return build_rig(
+        model or shipped("leg")[0],
+        load_rig_spec(path),
+        configuration=f"case_{location}",
+        location=location,
+    )
+
+
+def values(text: str) -> dict:
+    """The file's numbers, read independently of pedopt, for the hand computations."""
+    return tomllib.loads(text)
+
+
+def leg_chars() -> Characteristics:
+    _, space = shipped("leg")
+    return space.decode(space.table4())
+
+
+def beam(tmp_path: Path) -> tuple[SegmentModel, Characteristics]:
+    """A straight 360 mm bone of four equal sections, with no skin (the rig needs a pad)."""
+    model = load_segment("beam", write(tmp_path, "beam", uniform_model_dict(B)))
+    space = ParameterSpace(model, None)
+    return model, space.decode(space.midpoint())
+
+
+# --------------------------------------------------------------------------- a state
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    problem: Problem
+    forces: dict
+    gen: np.ndarray  # (2 + B,) generalised forces on design 0: (u, w), then body torques
+    k: int  # step of the impactor motion
+
+
+def snapshot(
+    rig: Rig,
+    chars: Characteristics,
+    *,
+    du: float = 0.0,
+    dw: float = 0.0,
+    vu: float = 0.0,
+    vw: float = 0.0,
+    travel: float = 0.0,
+    touching: bool = True,
+    gravity: bool = True,
+) -> Snapshot:
+    """The numpy engine's forces with the specimen moved and moving rigidly."""
+    options = SimOptions(
+        travel=travel + 2e-3,
+        gravity=gravity,
+        ram_offset=0.0 if touching else CLEAR_M,
+        engine="numpy",
+    )
+    p = prepare(rig, chars.take([0]), options)
+    k = int(round(travel / (rig.spec.speed_m_s * options.dt)))
+    q = p.q0.copy()
+    q[:, 0] += du
+    q[:, 1] += dw
+    v = np.zeros_like(q)
+    v[:, 0], v[:, 1] = vu, vw
+    f = numpy_engine.evaluate(p, q, v, k)
+    gen = np.einsum("nij,nj->ni", f["mass_matrix"], f["acc"])[0]
+    if not touching:
+        assert f["ram_force"][0] == 0.0
+    return Snapshot(p, f, gen, k)
+
+
+def coulomb(slip, normal, mu: float, v_reg: float):
+    """Regularised Coulomb friction against the slip, written out by hand."""
+    return -mu * np.abs(normal) * slip / np.sqrt(slip**2 + v_reg**2)
+
+
+def skin_table(segment: str = "leg") -> tuple[np.ndarray, np.ndarray]:
+    """The Table 4 design's skin characteristic from the model file and the design vector."""
+    skin = shipped_model_dict(segment)["skin"]
+    _, space = shipped(segment)
+    x = dict(zip(space.names, space.table4()[0], strict=True))
+    pen = np.array([x["skin_penetration_1"], BOTTOMING[segment], skin["last_point"][0]])
+    stress = np.array([x["skin_stress_1"], skin["bottoming_stress_Pa"], skin["last_point"][1]])
+    return pen, stress
+
+
+def contact_by_hand(
+    points: np.ndarray,
+    area: np.ndarray,
+    noses_u: np.ndarray,
+    ram_w: float,
+    radius: float,
+    xs: np.ndarray,
+    ys: np.ndarray,
+) -> list[dict]:
+    """Per nose: each facet's radial penetration, its stress x area and direction."""
+    out = []
+    for u in noses_u:
+        d = points - np.array([u, ram_w])
+        dist = np.hypot(d[:, 0], d[:, 1])
+        pen = radius - dist
+        on = pen > 0
+        assert pen.max() < xs[-1], "keep the hand computation inside the table"
+        normal = np.interp(np.where(on, pen, 0.0), np.r_[0.0, xs], np.r_[0.0, ys]) * area * on
+        out.append({"pen": pen, "on": on, "normal": normal, "unit": d / dist[:, None]})
+    return out
+
+
+# --------------------------------------------------------------------------- [supports]
+
+
+def test_sliding_roller_takes_its_friction_at_the_contact_point(tmp_path):
+    """``roller = "sliding"``: the plate's friction acts R below the axle, not at it.
+
+    Same coefficient both ways (rolling_resistance set to friction_coefficient), so the
+    axial forces agree and only the moment of the friction about each axle tells the two
+    apart: (0, R) x (f, 0) = -R f on each end body, R the file's roller radius.
+    """
+    common = (("supports", "roller_radius_mm", "15.0"), ("supports", "rolling_resistance", "0.05"))
+    rolling_text = leg(*common)
+    sliding_text = leg(*common, ("supports", "roller", '"sliding"'))
+    rolling = from_text(tmp_path, rolling_text, name="rolling")
+    sliding = from_text(tmp_path, sliding_text, name="sliding")
+    assert sliding.friction_at_contact.tolist() == [True, True]
+    assert rolling.friction_at_contact.tolist() == [False, False]
+    assert sliding.to_dict()["supports"][0]["friction_at"] == "contact point"
+
+    sup = values(sliding_text)["supports"]
+    mu, v_reg, radius = sup["friction_coefficient"], sup["friction_velocity_m_s"], 15.0 * MM
+    chars = leg_chars()
+    vu = 0.01  # m/s, the specimen sliding distally on its plates
+    a = snapshot(sliding, chars, vu=vu, touching=False)
+    b = snapshot(rolling, chars, vu=vu, touching=False)
+    friction = coulomb(vu, a.forces["reaction"][0], mu, v_reg)
+    assert np.all(np.abs(friction) > 0.5)  # N: a real force, opposing the slide
+    np.testing.assert_allclose(a.gen[0], friction.sum(), rtol=1e-9)
+    np.testing.assert_allclose(b.gen[0], friction.sum(), rtol=1e-9)
+    expected = np.zeros(2 + B)
+    expected[[2, 2 + B - 1]] = -radius * friction
+    np.testing.assert_allclose(a.gen - b.gen, expected, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["rolling", "sliding"])
+def test_roller_friction_coefficient_and_regularisation_from_the_file(mode, tmp_path):
+    """Rolling uses ``rolling_resistance``, sliding ``friction_coefficient``; at a slide of
+    ``friction_velocity_m_s`` the regularised law gives 1/sqrt(2) of mu N."""
+    text = leg(
+        ("supports", "roller", f'"{mode}"'),
+        ("supports", "rolling_resistance", "0.01"),
+        ("supports", "friction_coefficient", "0.08"),
+        ("supports", "friction_velocity_m_s", "4.0e-3"),
+    )
+    rig = from_text(tmp_path, text)
+    mu = 0.08 if mode == "sliding" else 0.01
+    s = snapshot(rig, leg_chars(), vu=-4.0e-3, touching=False)
+    normal = np.abs(s.forces["reaction"][0])
+    np.testing.assert_allclose(s.gen[0], mu * normal.sum() / np.sqrt(2.0), rtol=1e-9)
+
+
+@pytest.mark.parametrize("bearing", ["none", "proximal", "distal", "both", None])
+def test_pivots_pin_the_ends_without_a_bearing_and_let_the_bearing_ends_slide(bearing, tmp_path):
+    """``kind = "pivots"``: an end on the ``axial_bearing`` slides with the file's friction,
+    the others are held by the file's pivot spring and damper (default bearing: distal)."""
+    text = leg(
+        ("supports", "kind", '"pivots"'),
+        ("supports", "roller_radius_mm", None),
+        *([] if bearing is None else [("supports", "axial_bearing", f'"{bearing}"')]),
+        ("supports", "pivot_stiffness_N_m", "3.0e6"),
+        ("supports", "pivot_damping_Ns_m", "500.0"),
+        ("supports", "friction_coefficient", "0.1"),
+    )
+    rig = from_text(tmp_path, text)
+    slides = {"none": [0, 0], "proximal": [1, 0], "distal": [0, 1], "both": [1, 1]}
+    on_bearing = np.array(slides[bearing or "distal"], dtype=bool)
+    du, vu = 2e-4, 0.01
+    s = snapshot(rig, leg_chars(), du=du, vu=vu, touching=False)
+    v_reg = values(text)["supports"]["friction_velocity_m_s"]
+    per_end = np.where(
+        on_bearing,
+        coulomb(vu, s.forces["reaction"][0], 0.1, v_reg),
+        -(3.0e6 * du + 500.0 * vu),
+    )
+    np.testing.assert_allclose(s.gen[0], per_end.sum(), rtol=1e-9)
+    np.testing.assert_allclose(rig.axial_stiffness, np.where(on_bearing, 0.0, 3.0e6))
+
+
+@pytest.mark.parametrize("kind", ["rollers", "pivots"])
+def test_support_kind_and_normal_stiffness_and_damping(kind, tmp_path):
+    """Rollers only push on their plates; pivot pins hold both ways. Pressed in by dw at
+    dw/dt = vw, each support's reaction grows by the file's k dw + c vw."""
+    text = leg(("supports", "stiffness_N_m", "3.0e7"), ("supports", "damping_Ns_m", "2500.0"))
+    if kind == "pivots":
+        text = edit(text, ("supports", "kind", '"pivots"'), ("supports", "roller_radius_mm", None))
+    rig = from_text(tmp_path, text)
+    chars = leg_chars()
+    rest = snapshot(rig, chars, touching=False).forces["reaction"][0]
+    np.testing.assert_allclose(rest.sum(), rig.total_mass * 9.81, rtol=1e-9)
+    pressed = snapshot(rig, chars, dw=1e-5, vw=2e-3, touching=False).forces["reaction"][0]
+    np.testing.assert_allclose(pressed - rest, 3.0e7 * 1e-5 + 2500.0 * 2e-3, rtol=1e-9)
+    lifted = snapshot(rig, chars, dw=-1e-4, touching=False).forces["reaction"][0]
+    if kind == "rollers":
+        np.testing.assert_array_equal(lifted, [0.0, 0.0])  # off the plates: no pull
+        assert rig.plate_w.tolist() == pytest.approx((rig.support_point[:, 1] + 0.01).tolist())
+    else:
+        np.testing.assert_allclose(lifted - rest, -3.0e7 * 1e-4, rtol=1e-9)  # the pin pulls
+
+
+def test_cup_mass_and_inertia_join_the_end_bodies(tmp_path):
+    """Each end body carries a cup: the mass at its axle, the inertia about it."""
+    base = from_text(tmp_path, LEG_TEXT, name="base")
+    heavy = from_text(tmp_path, leg(("supports", "cup_mass_kg", "0.9")), name="heavy")
+    stiff = from_text(tmp_path, leg(("supports", "cup_inertia_kgm2", "1.4e-3")), name="stiff")
+    sections = sum(s["mass_kg"] for s in shipped_model_dict("leg")["sections"])
+    assert base.total_mass == pytest.approx(sections + 2 * 0.4, rel=1e-12)
+    assert heavy.total_mass == pytest.approx(sections + 2 * 0.9, rel=1e-12)
+    chars = leg_chars()
+    # the rest reactions carry the cups' weight too
+    rest = snapshot(heavy, chars, touching=False).forces["reaction"][0]
+    assert rest.sum() == pytest.approx((sections + 1.8) * 9.81, rel=1e-9)
+    mm = {
+        name: snapshot(rig, chars, touching=False, gravity=False).forces["mass_matrix"][0]
+        for name, rig in (("base", base), ("heavy", heavy), ("stiff", stiff))
+    }
+    # the inertia about each axle adds to the end body's diagonal, and nothing else
+    expected = np.zeros((2 + B, 2 + B))
+    expected[2, 2] = expected[2 + B - 1, 2 + B - 1] = 1.4e-3 - 4.0e-4
+    np.testing.assert_allclose(mm["stiff"] - mm["base"], expected, rtol=0, atol=1e-12)
+    # 0.5 kg more at each axle: 1 kg more to translate, 0.5 kg x (axle to parent)^2 to turn
+    d = mm["heavy"] - mm["base"]
+    assert d[0, 0] == pytest.approx(1.0, rel=1e-12) and d[1, 1] == pytest.approx(1.0, rel=1e-12)
+    arm0 = np.sum((base.support_point[0] - base.joint[0]) ** 2)
+    arm1 = np.sum((base.support_point[1] - base.joint[-1]) ** 2)
+    assert d[2, 2] == pytest.approx(0.5 * arm0, rel=1e-9)
+    assert d[2 + B - 1, 2 + B - 1] == pytest.approx(0.5 * arm1, rel=1e-9)
+
+
+def test_inset_moves_each_axle_along_its_end_section(tmp_path):
+    base = from_text(tmp_path, LEG_TEXT, name="base")
+    moved = from_text(tmp_path, leg(("supports", "inset_mm", "[30.0, 45.0]")), name="moved")
+
+    def to_joint(rig: Rig) -> np.ndarray:
+        return np.linalg.norm(rig.support_point - rig.joint[[0, -1]], axis=1)
+
+    # 5 mm further from the proximal end, 10 mm further from the distal end
+    np.testing.assert_allclose(to_joint(moved) - to_joint(base), [5e-3, -10e-3], atol=1e-12)
+    s = snapshot(moved, leg_chars(), touching=False, gravity=False)
+    np.testing.assert_allclose(s.forces["arm"][0].sum(), moved.span, rtol=1e-12)
+    assert moved.span < base.span
+
+
+def test_span_and_drop_place_the_axles(tmp_path):
+    """On a straight bone: ``span_mm`` is the axles' distance, ``drop_mm`` their offset
+    from the bone line on the plate side (+w)."""
+    model, chars = beam(tmp_path)
+    text = edit(
+        toml_text(pivot_pad_rig_dict()),
+        ("supports", "inset_mm", None),
+        ("supports", "span_mm", "300.0"),
+        ("supports", "drop_mm", "10.0"),
+    )
+    rig = from_text(tmp_path, text, model=model)
+    assert rig.span == pytest.approx(0.300, rel=1e-12)
+    np.testing.assert_allclose(rig.support_point[:, 0], [0.030, 0.330], atol=1e-12)
+    np.testing.assert_allclose(rig.support_point[:, 1] - rig.joint[0, 1], [0.010, 0.010])
+    np.testing.assert_allclose(rig.joint[:, 1], 0.0, atol=1e-12)
+    s = snapshot(rig, chars, touching=False, gravity=False)
+    np.testing.assert_allclose(s.forces["arm"][0], [0.150, 0.150], rtol=1e-9)
+
+
+# --------------------------------------------------------------------------- [axial_stop]
+
+
+AXIAL_STOP = '\n[axial_stop]\nsupport = "{}"\nstiffness_N_m = 1.0e5\ndamping_Ns_m = 50.0\ngap_mm = 2.0\n'
+
+
+@pytest.mark.parametrize("support", ["proximal", "distal"])
+def test_axial_stop_arrays_hold_the_gap_at_the_stated_support(support, tmp_path):
+    rig = from_text(tmp_path, LEG_TEXT + AXIAL_STOP.format(support))
+    i = 0 if support == "proximal" else 1
+    np.testing.assert_array_equal(rig.axial_stiffness, np.eye(2)[i] * 1.0e5)
+    np.testing.assert_array_equal(rig.axial_damping, np.eye(2)[i] * 50.0)
+    np.testing.assert_array_equal(rig.axial_gap, np.eye(2)[i] * 2.0e-3)
+
+
+@pytest.mark.parametrize("du_mm", [-3.0, -1.9, -1.0, 1.0, 1.9, 3.0])
+@pytest.mark.parametrize("vu", [0.0, 0.02])
+def test_axial_stop_acts_only_beyond_its_free_travel(du_mm, vu, tmp_path):
+    """The stop's spring and damper act after 2 mm of free travel, either way: inside the
+    gap only the rollers' rolling resistance acts; beyond it the spring pushes back by
+    k (|x| - gap) towards rest (+ on the proximal side, - on the distal) plus c v."""
+    text = LEG_TEXT + AXIAL_STOP.format("distal")
+    rig = from_text(tmp_path, text)
+    du = du_mm * MM
+    s = snapshot(rig, leg_chars(), du=du, vu=vu, touching=False)
+    sup = values(text)["supports"]
+    rolling = coulomb(vu, s.forces["reaction"][0], sup["rolling_resistance"], 1e-3).sum()
+    gap = 2.0 * MM
+    stop = 0.0 if abs(du) <= gap else -(1.0e5 * np.sign(du) * (abs(du) - gap) + 50.0 * vu)
+    np.testing.assert_allclose(s.gen[0], rolling + stop, rtol=1e-9, atol=1e-12)
+    if abs(du) > gap:
+        assert np.sign(s.gen[0] - rolling) == -np.sign(du)  # back towards rest
+
+
+# --------------------------------------------------------------------------- [loading]
+
+
+@pytest.mark.parametrize(
+    ("position", "location", "fraction"),
+    [("0.4", "mid_span", 0.4), ('"distal_third"', "mid_span", 2 / 3), ('"corridor"', "proximal_third", 1 / 3)],
+)
+def test_loading_position_puts_the_ram_at_its_fraction_of_the_span(
+    position, location, fraction, tmp_path
+):
+    rig = from_text(tmp_path, leg(("loading", "position", position)), location=location)
+    assert rig.ram_position == pytest.approx(fraction, rel=1e-12)
+    s = snapshot(rig, leg_chars(), touching=False)  # at rest, sagged under gravity
+    a, b = s.forces["arm"][0]
+    assert a / (a + b) == pytest.approx(fraction, rel=1e-9)
+
+
+@pytest.mark.parametrize("radius_mm", [40.0, 30.0])
+@pytest.mark.parametrize("travel_mm", [1.0, 4.0, 10.0, 16.0, 22.0])
+def test_skin_force_is_the_characteristic_on_every_facet(radius_mm, travel_mm, tmp_path):
+    """The ram's force is the skin characteristic at each facet's radial penetration (the
+    file's nose radius) times its area, summed along the radial directions; to 1e-9 at
+    every depth, so a characteristic off by a few per cent anywhere cannot pass."""
+    text = leg(("loading", "nose_radius_mm", f"{radius_mm}"))
+    rig = from_text(tmp_path, text)
+    s = snapshot(rig, leg_chars(), travel=travel_mm * MM, gravity=False)
+    p = s.problem
+    ram_w = p.ram_w0[0] + p.ram_travel[s.k]
+    assert p.ram_travel[s.k] == pytest.approx(travel_mm * MM, rel=0.01)
+    xs, ys = skin_table()
+    (nose,) = contact_by_hand(
+        rig.facet_point, rig.facet_area, rig.nose_u, ram_w, radius_mm * MM, xs, ys
+    )
+    assert nose["on"].sum() >= 3
+    assert shipped_model_dict("leg")["skin"].get("damping_Pa_s_m", 0.0) == 0.0
+    np.testing.assert_allclose(
+        s.forces["ram_force"][0], np.sum(nose["normal"] * nose["unit"][:, 1]), rtol=1e-9
+    )
+    np.testing.assert_allclose(
+        s.forces["axial_force"][0], np.sum(nose["normal"] * nose["unit"][:, 0]), rtol=1e-9
+    )
+
+
+@pytest.mark.parametrize("form", ["stress_Pa", "force_N"])
+def test_pad_characteristic_and_thickness_make_the_contact(form, tmp_path):
+    """A pad thickens the nose by its thickness; its table (stress, or force over the
+    stated area) is the contact characteristic."""
+    model, chars = beam(tmp_path)
+    text = toml_text(pivot_pad_rig_dict())
+    if form == "force_N":
+        stress = values(text)["pad"]["stress_Pa"]
+        text = edit(
+            text,
+            ("pad", "stress_Pa", None),
+            ("pad", "area_mm2", "2500.0"),
+            ("pad", "force_N", str([s * 2500.0e-6 for s in stress])),
+        )
+    text = edit(text, ("pad", "thickness_mm", "13.0"))
+    rig = from_text(tmp_path, text, model=model)
+    pad = values(text)["pad"]
+    radius = (values(text)["loading"]["nose_radius_mm"] + 13.0) * MM
+    assert rig.nose_radius == pytest.approx(radius, rel=1e-12)
+    xs = np.array(pad["penetration_mm"]) * MM
+    ys = np.array(pad["stress_Pa"] if form == "stress_Pa" else np.array(pad["force_N"]) / 2500e-6)
+    for travel in (1.5e-3, 4e-3, 9e-3):
+        s = snapshot(rig, chars, travel=travel, gravity=False)
+        ram_w = s.problem.ram_w0[0] + s.problem.ram_travel[s.k]
+        (nose,) = contact_by_hand(rig.facet_point, rig.facet_area, rig.nose_u, ram_w, radius, xs, ys)
+        assert nose["on"].sum() >= 3
+        np.testing.assert_allclose(
+            s.forces["ram_force"][0], np.sum(nose["normal"] * nose["unit"][:, 1]), rtol=1e-9
+        )
+
+
+@pytest.mark.parametrize("spacing_mm", [110.0, 80.0])
+def test_four_point_noses_stand_nose_spacing_apart_and_both_push(spacing_mm, tmp_path):
+    model, chars = beam(tmp_path)
+    text = edit(toml_text(four_point_rig_dict()), ("loading", "nose_spacing_mm", f"{spacing_mm}"))
+    rig = from_text(tmp_path, text, model=model)
+    # 360 mm bone, 15 mm insets: a 330 mm span, the noses about its middle
+    np.testing.assert_allclose(
+        rig.nose_u, [0.015 + 0.165 - spacing_mm * MM / 2, 0.015 + 0.165 + spacing_mm * MM / 2]
+    )
+    s = snapshot(rig, chars, travel=1e-3, gravity=False)
+    arm = 0.165 - spacing_mm * MM / 2
+    np.testing.assert_allclose(s.forces["arm"][0], [arm, arm], rtol=1e-9)
+    pad = values(text)["pad"]
+    radius = (values(text)["loading"]["nose_radius_mm"] + pad["thickness_mm"]) * MM
+    ram_w = s.problem.ram_w0[0] + s.problem.ram_travel[s.k]
+    noses = contact_by_hand(
+        rig.facet_point,
+        rig.facet_area,
+        rig.nose_u,
+        ram_w,
+        radius,
+        np.array(pad["penetration_mm"]) * MM,
+        np.array(pad["stress_Pa"]),
+    )
+    per_nose = [np.sum(n["normal"] * n["unit"][:, 1]) for n in noses]
+    assert min(per_nose) > 0.3 * max(per_nose) > 0  # both noses push
+    np.testing.assert_allclose(s.forces["ram_force"][0], sum(per_nose), rtol=1e-9)
+
+
+# --------------------------------------------------------------------------- [contact]
+
+
+@pytest.mark.parametrize("vu", [0.0, 0.01])
+def test_grip_holds_the_point_under_the_ram_with_the_files_stiffness(vu, tmp_path):
+    """The grip's own axial force, from the difference with and without it: -(k x + c v)
+    while the ram touches, with k and c from the file; nothing while it does not."""
+    gripped = from_text(
+        tmp_path,
+        leg(("contact", "grip_stiffness_N_m", "3.0e7"), ("contact", "grip_damping_Ns_m", "800.0")),
+        name="gripped",
+    )
+    free = from_text(
+        tmp_path,
+        leg(("contact", "grip_stiffness_N_m", None), ("contact", "grip_damping_Ns_m", None)),
+        name="free",
+    )
+    assert free.grip_stiffness == 0.0
+    chars = leg_chars()
+    du = 1e-4
+    state = {"du": du, "vu": vu, "travel": 5e-3, "gravity": False}
+    a, b = snapshot(gripped, chars, **state), snapshot(free, chars, **state)
+    grip = a.gen[0] - b.gen[0]
+    assert grip == pytest.approx(-(3.0e7 * du + 800.0 * vu), rel=1e-9)
+    clear = {**state, "travel": 0.0, "touching": False}
+    a, b = snapshot(gripped, chars, **clear), snapshot(free, chars, **clear)
+    assert a.gen[0] - b.gen[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_contact_friction_coefficient_acts_along_the_skin(tmp_path):
+    """``[contact] friction_coefficient``: each facet in contact adds -mu N slip-direction
+    along its tangent (the slip of the skin sliding past the nose)."""
+    chars = leg_chars()
+    sliding = from_text(tmp_path, leg(("contact", "friction_coefficient", "0.3")), name="mu")
+    plain = from_text(tmp_path, LEG_TEXT, name="plain")
+    vu = 0.01
+    state = {"vu": vu, "travel": 6e-3, "gravity": False}
+    a, b = snapshot(sliding, chars, **state), snapshot(plain, chars, **state)
+    p = a.problem
+    ram_w = p.ram_w0[0] + p.ram_travel[a.k]
+    xs, ys = skin_table()
+    radius = values(LEG_TEXT)["loading"]["nose_radius_mm"] * MM
+    (nose,) = contact_by_hand(
+        sliding.facet_point, sliding.facet_area, sliding.nose_u, ram_w, radius, xs, ys
+    )
+    unit = nose["unit"]
+    tangent = np.column_stack([-unit[:, 1], unit[:, 0]])
+    rel_velocity = np.array([vu, -p.ram_velocity[a.k]])
+    slip = tangent @ rel_velocity
+    v_reg = values(LEG_TEXT)["supports"]["friction_velocity_m_s"]
+    f_t = coulomb(slip, nose["normal"], 0.3, v_reg)
+    assert np.abs(f_t).sum() > 1.0
+    np.testing.assert_allclose(a.gen[0] - b.gen[0], np.sum(f_t * tangent[:, 0]), rtol=1e-9)
+    np.testing.assert_allclose(
+        a.forces["ram_force"][0] - b.forces["ram_force"][0],
+        np.sum(f_t * tangent[:, 1]),
+        rtol=1e-9,
+    )
+
+
+# --------------------------------------------------------------------------- [motion]
+
+
+def short_run(rig: Rig, travel: float = 3e-3, **changes) -> object:
+    return simulate(rig, leg_chars(), SimOptions(travel=travel, engine="numpy", **changes))
+
+
+@pytest.mark.parametrize("option", ["speed", "ramp", "table"])
+def test_motion_moves_the_impactor_as_the_file_says(option, tmp_path):
+    if option == "speed":
+        text = leg(("motion", "speed_m_s", "2.0"))
+
+        def travel(t):
+            return 2.0 * t
+    elif option == "ramp":
+        text = leg(("motion", "ramp_ms", "1.0"))
+
+        def travel(t):
+            return np.where(t < 1e-3, 0.5 * 1.5 * t**2 / 1e-3, 1.5 * (t - 0.5e-3))
+    else:
+        text = leg(("motion", "speed_m_s", None), ("motion", "table_ms_mm", "[[0, 0], [1, 1.5], [2, 4]]"))
+
+        def travel(t):
+            return np.interp(t, [0.0, 1e-3, 2e-3], [0.0, 1.5e-3, 4e-3])
+
+    res = short_run(from_text(tmp_path, text))
+    ok = np.isfinite(res.deflection[0])
+    assert res.status[0] == 0 and res.time[ok][-1] > 1.4e-3
+    np.testing.assert_allclose(res.deflection[0, ok], travel(res.time[ok]), rtol=1e-9, atol=1e-12)
+    assert np.nanmax(res.ram_force[0]) > 10.0  # the impactor really pushed the leg
+
+
+# --------------------------------------------------------------------------- [measurement]
+
+
+@pytest.mark.parametrize("support", ["proximal", "distal", "mean"])
+def test_moment_support_chooses_whose_reaction_makes_the_moment(support, tmp_path):
+    rig = from_text(
+        tmp_path, leg(("measurement", "moment_support", f'"{support}"')), location="proximal_third"
+    )
+    res = short_run(rig, travel=10e-3)
+    ok = np.isfinite(res.moment[0])
+    per_support = res.reaction[0, ok] * res.arm[0, ok]
+    expected = per_support.mean(axis=1) if support == "mean" else per_support[:, ["proximal", "distal"].index(support)]
+    scale = np.abs(per_support).max()
+    assert scale > 1.0
+    np.testing.assert_allclose(res.moment[0, ok], expected, rtol=0, atol=1e-9 * scale)
+    # the estimates differ here (the loading is far from static), so a wrong choice shows
+    assert np.abs(per_support[:, 0] - per_support[:, 1]).max() > 0.05 * scale
+
+
+@pytest.mark.parametrize("channel", ["impactor", "supports"])
+def test_force_channel_is_what_the_rig_measures(channel, tmp_path):
+    res = short_run(from_text(tmp_path, leg(("measurement", "force", f'"{channel}"'))))
+    ok = np.isfinite(res.deflection[0])
+    expected = res.support_force if channel == "supports" else res.ram_force
+    np.testing.assert_array_equal(res.measured_force[0, ok], expected[0, ok])
+    # inertia makes the two channels differ during the impact
+    assert np.abs(res.ram_force[0, ok] - res.support_force[0, ok]).max() > 1.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measurement.quantity is read into RigSpec.quantity and never used: a rig that "
+    "measures force is fitted to a moment corridor without a word (issue 20 report)",
+)
+def test_a_force_measuring_rig_is_not_fitted_to_moment_corridors(tmp_path):
+    (tmp_path / "rig.toml").write_text(leg(("measurement", "quantity", '"force"')))
+    study = STUDY_TEXT.replace('"../leg.toml"', f'"{REPO / "configs" / "leg.toml"}"')
+    study = study.replace('"../rigs/ivarsson_leg.toml"', '"rig.toml"')
+    (tmp_path / "study.toml").write_text(study)
+    with pytest.raises(ModelFileError, match="quantity"):
+        load_study(tmp_path / "study.toml")
+
+
+# --------------------------------------------------------------------------- top level
+
+
+@pytest.mark.parametrize("g", [0.0, 5.0])
+def test_gravity_loads_the_supports_with_the_specimens_weight(g, tmp_path):
+    rig = from_text(tmp_path, leg(("", "gravity_m_s2", f"{g}")))
+    s = snapshot(rig, leg_chars(), touching=False)
+    np.testing.assert_allclose(s.forces["reaction"][0].sum(), rig.total_mass * g, rtol=1e-9)
+    if g == 0.0:
+        np.testing.assert_array_equal(s.forces["reaction"][0], [0.0, 0.0])
+
+
+def test_name_names_the_rig(tmp_path):
+    rig = from_text(tmp_path, leg(("", "name", '"my_rig"')))
+    assert rig.spec.name == "my_rig" and rig.to_dict()["rig"] == "my_rig"
+
+
+# --------------------------------------------------------------------------- study, CLI
+
+
+def write_study(tmp_path: Path, rig_text: str, position: str | None = None) -> Path:
+    (tmp_path / "rig.toml").write_text(rig_text)
+    study = STUDY_TEXT.replace('"../leg.toml"', f'"{REPO / "configs" / "leg.toml"}"')
+    study = study.replace('"../rigs/ivarsson_leg.toml"', '"rig.toml"')
+    if position is not None:
+        study = study.replace(
+            'location = "mid_span"', f'location = "mid_span"\nposition = {position}'
+        )
+    (tmp_path / "study.toml").write_text(study)
+    return tmp_path / "study.toml"
+
+
+def test_a_study_file_applies_its_rig_files_options(tmp_path):
+    text = leg(("supports", "roller", '"sliding"'), ("measurement", "moment_support", '"distal"'))
+    study = load_study(write_study(tmp_path, text, position="0.45"))
+    rig = study.rigs["leg_mid_span"]
+    assert rig.friction_at_contact.tolist() == [True, True]
+    assert rig.ram_position == pytest.approx(0.45, rel=1e-12)
+    assert study.rigs["leg_proximal_third"].ram_position == pytest.approx(1 / 3, rel=1e-12)
+    res = simulate(rig, study.space.decode(study.space.table4()), study.sim_options(
+        "leg_mid_span", travel=3e-3, engine="numpy"
+    ))
+    ok = np.isfinite(res.moment[0])
+    np.testing.assert_allclose(
+        res.moment[0, ok], res.reaction[0, ok, 1] * res.arm[0, ok, 1], rtol=0, atol=1e-9
+    )
+
+
+def test_pedopt_simulate_study_measures_as_its_rig_file_says(tmp_path):
+    text = leg(("measurement", "moment_support", '"proximal"'))
+    study = write_study(tmp_path, text)
+    out = tmp_path / "h.csv"
+    argv = ["simulate", "--study", str(study), "--configuration", "leg_proximal_third"]
+    assert cli.main([*argv, "--out", str(out), "--cfc", "0"]) == 0
+    h = pd.read_csv(out)
+    moment = h["reaction_proximal_N"] * h["arm_proximal_mm"] * 1e-3
+    np.testing.assert_allclose(h["moment_Nm"], moment, rtol=0, atol=1e-9 * moment.abs().max())
+    assert (h["moment_Nm"] - h["reaction_distal_N"] * h["arm_distal_mm"] * 1e-3).abs().max() > 1.0
