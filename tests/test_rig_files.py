@@ -391,7 +391,9 @@ def test_span_and_drop_place_the_axles(tmp_path):
 # --------------------------------------------------------------------------- [axial_stop]
 
 
-AXIAL_STOP = '\n[axial_stop]\nsupport = "{}"\nstiffness_N_m = 1.0e5\ndamping_Ns_m = 50.0\ngap_mm = 2.0\n'
+AXIAL_STOP = (
+    '\n[axial_stop]\nsupport = "{}"\nstiffness_N_m = 1.0e5\ndamping_Ns_m = 50.0\ngap_mm = 2.0\n'
+)
 
 
 @pytest.mark.parametrize("support", ["proximal", "distal"])
@@ -427,7 +429,11 @@ def test_axial_stop_acts_only_beyond_its_free_travel(du_mm, vu, tmp_path):
 
 @pytest.mark.parametrize(
     ("position", "location", "fraction"),
-    [("0.4", "mid_span", 0.4), ('"distal_third"', "mid_span", 2 / 3), ('"corridor"', "proximal_third", 1 / 3)],
+    [
+        ("0.4", "mid_span", 0.4),
+        ('"distal_third"', "mid_span", 2 / 3),
+        ('"corridor"', "proximal_third", 1 / 3),
+    ],
 )
 def test_loading_position_puts_the_ram_at_its_fraction_of_the_span(
     position, location, fraction, tmp_path
@@ -489,7 +495,9 @@ def test_pad_characteristic_and_thickness_make_the_contact(form, tmp_path):
     for travel in (1.5e-3, 4e-3, 9e-3):
         s = snapshot(rig, chars, travel=travel, gravity=False)
         ram_w = s.problem.ram_w0[0] + s.problem.ram_travel[s.k]
-        (nose,) = contact_by_hand(rig.facet_point, rig.facet_area, rig.nose_u, ram_w, radius, xs, ys)
+        (nose,) = contact_by_hand(
+            rig.facet_point, rig.facet_area, rig.nose_u, ram_w, radius, xs, ys
+        )
         assert nose["on"].sum() >= 3
         np.testing.assert_allclose(
             s.forces["ram_force"][0], np.sum(nose["normal"] * nose["unit"][:, 1]), rtol=1e-9
@@ -605,7 +613,9 @@ def test_motion_moves_the_impactor_as_the_file_says(option, tmp_path):
         def travel(t):
             return np.where(t < 1e-3, 0.5 * 1.5 * t**2 / 1e-3, 1.5 * (t - 0.5e-3))
     else:
-        text = leg(("motion", "speed_m_s", None), ("motion", "table_ms_mm", "[[0, 0], [1, 1.5], [2, 4]]"))
+        text = leg(
+            ("motion", "speed_m_s", None), ("motion", "table_ms_mm", "[[0, 0], [1, 1.5], [2, 4]]")
+        )
 
         def travel(t):
             return np.interp(t, [0.0, 1e-3, 2e-3], [0.0, 1.5e-3, 4e-3])
@@ -628,7 +638,11 @@ def test_moment_support_chooses_whose_reaction_makes_the_moment(support, tmp_pat
     res = short_run(rig, travel=10e-3)
     ok = np.isfinite(res.moment[0])
     per_support = res.reaction[0, ok] * res.arm[0, ok]
-    expected = per_support.mean(axis=1) if support == "mean" else per_support[:, ["proximal", "distal"].index(support)]
+    expected = (
+        per_support.mean(axis=1)
+        if support == "mean"
+        else per_support[:, ["proximal", "distal"].index(support)]
+    )
     scale = np.abs(per_support).max()
     assert scale > 1.0
     np.testing.assert_allclose(res.moment[0, ok], expected, rtol=0, atol=1e-9 * scale)
@@ -699,9 +713,11 @@ def test_a_study_file_applies_its_rig_files_options(tmp_path):
     assert rig.friction_at_contact.tolist() == [True, True]
     assert rig.ram_position == pytest.approx(0.45, rel=1e-12)
     assert study.rigs["leg_proximal_third"].ram_position == pytest.approx(1 / 3, rel=1e-12)
-    res = simulate(rig, study.space.decode(study.space.table4()), study.sim_options(
-        "leg_mid_span", travel=3e-3, engine="numpy"
-    ))
+    res = simulate(
+        rig,
+        study.space.decode(study.space.table4()),
+        study.sim_options("leg_mid_span", travel=3e-3, engine="numpy"),
+    )
     ok = np.isfinite(res.moment[0])
     np.testing.assert_allclose(
         res.moment[0, ok], res.reaction[0, ok, 1] * res.arm[0, ok, 1], rtol=0, atol=1e-9

@@ -86,3 +86,55 @@ def test_0_01_m_s_is_the_quasi_static_limit():
     assert peak > 100.0
     rms = np.sqrt(np.mean((curves[0] - curves[1]) ** 2))
     assert rms < 0.01 * peak, rms / peak
+
+
+def test_ratios_are_dynamic_over_quasi_static_for_a_known_rate_sensitivity(monkeypatch, tmp_path):
+    """A specimen whose dynamic curve is 1.5 x its quasi-static one plus 20 Nm: the peak
+    ratio is (1.5 P + 20) / P and the bone-phase stiffness ratio 1.5, both above 1.
+
+    The simulations are replaced by those hand-made curves (told apart by the ram speed
+    validate asks for), so the ratios and their direction are known without the code.
+    """
+    from simcases import hand_made_result
+
+    from pedopt.optimise.settings import load_settings
+    from pedopt.rundir import RunData
+    from pedopt.study import load_study
+
+    study = load_study("leg")
+    settings = load_settings("quick")
+    settings = dataclasses.replace(
+        settings, objectives=dataclasses.replace(settings.objectives, moment_filter_cfc=0.0)
+    )
+    x = study.space.table4()[0]
+    selected = {"eval": 7, "variables": dict(zip(study.space.names, x.tolist(), strict=True))}
+    run = RunData(dir=tmp_path, config={}, settings=settings, study=study, selected=selected)
+    bottom = {n: c.bottoming_out_m for n, c in study.corridors.items()}
+    end = {n: c.max_deflection_m for n, c in study.corridors.items()}
+
+    def quasi_static(name, d):
+        # flesh to the bottoming-out deflection, then a bone phase of 10 Nm/mm
+        b = bottom[name]
+        return np.where(d < b, 2500.0 * d, 2500.0 * b + 10.0e3 * (d - b))
+
+    def fake_simulate(rig, chars, options):
+        name = rig.configuration
+        # samples on the corridor's end, and beyond it (not counted)
+        d = np.r_[np.linspace(0.0, end[name], 400), end[name] + np.linspace(1e-4, 5e-3, 20)]
+        m = quasi_static(name, d)[None, :]
+        if options.ram_speed is None:  # the rig's own 1.5 m/s
+            m = 1.5 * m + 20.0
+        zeros = np.zeros((1, d.size, 3))
+        return hand_made_result(d, m, zeros, zeros)
+
+    monkeypatch.setattr("pedopt.validate.simulate", fake_simulate)
+    frame = validate(run).frame.set_index("configuration")
+    assert set(frame.index) == set(study.corridors)
+    for name, row in frame.iterrows():
+        peak = float(quasi_static(name, np.array(end[name])))
+        assert row["peak_quasi_static_Nm"] == pytest.approx(peak, rel=1e-9)
+        assert row["peak_dynamic_Nm"] == pytest.approx(1.5 * peak + 20.0, rel=1e-9)
+        assert row["peak_ratio"] == pytest.approx((1.5 * peak + 20.0) / peak, rel=1e-9)
+        assert row["stiffness_quasi_static_Nm_per_mm"] == pytest.approx(10.0, rel=1e-9)
+        assert row["stiffness_ratio"] == pytest.approx(1.5, rel=1e-9)
+        assert row["peak_ratio"] > 1.0 and row["stiffness_ratio"] > 1.0

@@ -49,6 +49,10 @@ STOP = ("tests/test_stopping.py",)
 RESUME = ("tests/test_resume_guards.py",)
 SUPPORT = ("tests/test_supports.py",)
 SIM = ("tests/test_force_laws.py", "tests/test_simulator.py")
+RIG = "tests/test_rig_files.py"
+VALIDATE_RATIO = (
+    "tests/test_validate.py::test_ratios_are_dynamic_over_quasi_static_for_a_known_rate_sensitivity"
+)
 
 MUTATIONS: tuple[Mutation, ...] = (
     # ---- the nine that escaped the suite before (issue 9, section 6)
@@ -262,6 +266,74 @@ MUTATIONS: tuple[Mutation, ...] = (
         "wd = 2.0 * np.pi * cfc * 1.25",
         ("tests/test_filters.py",),
         "CFC filter corner away from J211's 2.0775 x CFC",
+    ),
+    # ---- issue 20: a rig file's options, and three catches that were fragile
+    Mutation(
+        "sliding_roller_friction_at_axle",
+        "pedopt/sim/rig.py",
+        "at_contact[:] = sliding",
+        "at_contact[:] = False",
+        (f"{RIG}::test_sliding_roller_takes_its_friction_at_the_contact_point",),
+        'roller = "sliding" takes its friction at the axle, not the contact point',
+    ),
+    Mutation(
+        "axial_stop_gap_sign",
+        "pedopt/sim/rig.py",
+        'gap[i] = spec.axial_stop["gap_m"]',
+        'gap[i] = -spec.axial_stop["gap_m"]',
+        (
+            f"{RIG}::test_axial_stop_arrays_hold_the_gap_at_the_stated_support",
+            f"{RIG}::test_axial_stop_acts_only_beyond_its_free_travel",
+        ),
+        "the [axial_stop] gap taken with the wrong sign",
+    ),
+    Mutation(
+        "skin_stress_5_percent_high",
+        "pedopt/sim/simulate.py",
+        "c_xs, c_ys = chars.skin_penetration, chars.skin_stress",
+        "c_xs, c_ys = chars.skin_penetration, 1.05 * chars.skin_stress",
+        (f"{RIG}::test_skin_force_is_the_characteristic_on_every_facet",),
+        "the skin stress 5 % above its characteristic (both engines)",
+    ),
+    Mutation(
+        "grip_stiffness_ignored",
+        "pedopt/sim/rig.py",
+        "grip_stiffness=spec.grip_stiffness,",
+        "grip_stiffness=0.0,",
+        (f"{RIG}::test_grip_holds_the_point_under_the_ram_with_the_files_stiffness",),
+        "the rig file's grip stiffness dropped when the rig is built",
+    ),
+    Mutation(
+        "grip_stiffness_ignored_numpy",
+        "pedopt/sim/numpy_engine.py",
+        "forces.axial_spring_force(x, vel_g, rig.grip_stiffness, rig.grip_damping, 0.0)",
+        "forces.axial_spring_force(x, vel_g, 0.0, rig.grip_damping, 0.0)",
+        (f"{RIG}::test_grip_holds_the_point_under_the_ram_with_the_files_stiffness",),
+        "the numpy engine's grip without its stiffness",
+    ),
+    Mutation(
+        "peak_ratio_inverted",
+        "pedopt/validate.py",
+        '"peak_ratio": pd_ / ps if ok else math.nan,',
+        '"peak_ratio": ps / pd_ if ok else math.nan,',
+        (VALIDATE_RATIO,),
+        "validate's dynamic/static peak ratio inverted (static over dynamic)",
+    ),
+    Mutation(
+        "stiffness_ratio_inverted",
+        "pedopt/validate.py",
+        '"stiffness_ratio": kd / ks if ok else math.nan,',
+        '"stiffness_ratio": ks / kd if ok else math.nan,',
+        (VALIDATE_RATIO,),
+        "validate's dynamic/static stiffness ratio inverted",
+    ),
+    Mutation(
+        "f2_ratio_inverted",
+        "pedopt/objectives.py",
+        "ratio = np.where(counted, total / safe, np.nan)",
+        "ratio = np.where(counted, safe / np.where(counted, total, 1.0), np.nan)",
+        ("tests/test_objectives_known.py",),
+        "f2's restraint ratio inverted (elastic over dynamic torque)",
     ),
 )
 
