@@ -242,9 +242,6 @@ def test_sliding_roller_takes_its_friction_at_the_contact_point(tmp_path):
     sliding_text = leg(*common, ("supports", "roller", '"sliding"'))
     rolling = from_text(tmp_path, rolling_text, name="rolling")
     sliding = from_text(tmp_path, sliding_text, name="sliding")
-    assert sliding.friction_at_contact.tolist() == [True, True]
-    assert rolling.friction_at_contact.tolist() == [False, False]
-    assert sliding.to_dict()["supports"][0]["friction_at"] == "contact point"
 
     sup = values(sliding_text)["supports"]
     mu, v_reg, radius = sup["friction_coefficient"], sup["friction_velocity_m_s"], 15.0 * MM
@@ -259,6 +256,9 @@ def test_sliding_roller_takes_its_friction_at_the_contact_point(tmp_path):
     expected = np.zeros(2 + B)
     expected[[2, 2 + B - 1]] = -radius * friction
     np.testing.assert_allclose(a.gen - b.gen, expected, rtol=0, atol=1e-9)
+    assert sliding.friction_at_contact.tolist() == [True, True]
+    assert rolling.friction_at_contact.tolist() == [False, False]
+    assert sliding.to_dict()["supports"][0]["friction_at"] == "contact point"
 
 
 @pytest.mark.parametrize("mode", ["rolling", "sliding"])

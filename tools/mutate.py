@@ -282,8 +282,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         'gap[i] = spec.axial_stop["gap_m"]',
         'gap[i] = -spec.axial_stop["gap_m"]',
         (
-            f"{RIG}::test_axial_stop_arrays_hold_the_gap_at_the_stated_support",
             f"{RIG}::test_axial_stop_acts_only_beyond_its_free_travel",
+            f"{RIG}::test_axial_stop_arrays_hold_the_gap_at_the_stated_support",
         ),
         "the [axial_stop] gap taken with the wrong sign",
     ),
