@@ -691,6 +691,38 @@ def test_name_names_the_rig(tmp_path):
     assert rig.spec.name == "my_rig" and rig.to_dict()["rig"] == "my_rig"
 
 
+# --------------------------------------------------------------------------- both engines
+
+
+def test_the_compiled_engine_applies_the_rig_files_options_as_the_numpy_one(tmp_path):
+    """The tests above read the numpy engine; the compiled kernel takes the same Rig. On a
+    rig file with every option away from its default the two agree to 1e-9, and the
+    axial stop really acts in this test (without it the moment differs)."""
+    text = leg(
+        ("supports", "roller", '"sliding"'),
+        ("supports", "friction_coefficient", "0.1"),
+        ("contact", "friction_coefficient", "0.2"),
+        ("contact", "grip_stiffness_N_m", "3.0e6"),
+        ("measurement", "moment_support", '"distal"'),
+        ("measurement", "force", '"supports"'),
+        ("motion", "ramp_ms", "1.0"),
+    )
+    # the axles move ~0.01 mm along the bone in this short test: a small gap, a stiff stop
+    stop = '\n[axial_stop]\nsupport = "distal"\nstiffness_N_m = 2.0e7\ngap_mm = 0.005\n'
+    rig = from_text(tmp_path, text + stop, location="proximal_third", name="stop")
+    chars = leg_chars()
+    options = SimOptions(travel=15e-3, engine="numpy")
+    ref = simulate(rig, chars, options)
+    fast = simulate(rig, chars, SimOptions(travel=15e-3, engine="numba"))
+    assert ref.status[0] == 0 and fast.status[0] == 0
+    for name in ("moment", "measured_force", "ram_force", "axial_force", "reaction", "arm"):
+        a, b = getattr(ref, name), getattr(fast, name)
+        scale = np.nanmax(np.abs(a))
+        assert np.nanmax(np.abs(a - b)) <= 1e-9 * scale, name
+    free = simulate(from_text(tmp_path, text, location="proximal_third"), chars, options)
+    assert np.nanmax(np.abs(free.moment - ref.moment)) > 1e-3 * np.nanmax(ref.moment)
+
+
 # --------------------------------------------------------------------------- study, CLI
 
 
