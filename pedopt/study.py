@@ -145,6 +145,14 @@ def _check_corridor(corridor: Corridor, rig: RigSpec, location: str, path: Path)
             f"the corridor {corridor.source_path} is at {corridor.location!r}, the "
             f"configuration at {location!r}",
         )
+    stated = "quantity" in rig.raw.get("measurement", {})
+    if stated and rig.quantity != corridor.quantity:
+        raise ModelFileError(
+            path,
+            f"configurations.{corridor.name}",
+            f"the rig {rig.source_path} measures {rig.quantity} ([measurement] quantity), the "
+            f"corridor {corridor.source_path} holds {corridor.quantity}: expected the same",
+        )
     speed = getattr(corridor, "ram_speed_m_s", None)
     if rig.speed_m_s is not None and speed:
         if abs(speed - rig.speed_m_s) > SPEED_TOLERANCE * rig.speed_m_s:

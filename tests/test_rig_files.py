@@ -660,11 +660,6 @@ def test_force_channel_is_what_the_rig_measures(channel, tmp_path):
     assert np.abs(res.ram_force[0, ok] - res.support_force[0, ok]).max() > 1.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measurement.quantity is read into RigSpec.quantity and never used: a rig that "
-    "measures force is fitted to a moment corridor without a word (issue 20 report)",
-)
 def test_a_force_measuring_rig_is_not_fitted_to_moment_corridors(tmp_path):
     (tmp_path / "rig.toml").write_text(leg(("measurement", "quantity", '"force"')))
     study = STUDY_TEXT.replace('"../leg.toml"', f'"{REPO / "configs" / "leg.toml"}"')
@@ -708,7 +703,7 @@ def test_the_compiled_engine_applies_the_rig_files_options_as_the_numpy_one(tmp_
         ("motion", "ramp_ms", "1.0"),
     )
     # the axles move ~0.01 mm along the bone in this short test: a small gap, a stiff stop
-    stop = '\n[axial_stop]\nsupport = "distal"\nstiffness_N_m = 2.0e7\ngap_mm = 0.005\n'
+    stop = '\n[axial_stop]\nsupport = "distal"\nstiffness_N_m = 2.0e7\ngap_mm = 0.01\n'
     rig = from_text(tmp_path, text + stop, location="proximal_third", name="stop")
     chars = leg_chars()
     options = SimOptions(travel=15e-3, engine="numpy")
