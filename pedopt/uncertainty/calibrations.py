@@ -59,6 +59,9 @@ class Prefixed:
     def update(self, status: Status) -> None:
         self(plain_line(status).removeprefix("pedopt: "))
 
+    def note(self, text: str) -> None:
+        self(text)
+
     def close(self) -> None:
         """Nothing to end: the analysis writes whole lines."""
 
