@@ -456,14 +456,15 @@ def _wrong(value):
     return "x"  # numbers and lists of numbers
 
 
-def _shipped(kind: str) -> list[tuple[str, Path]]:
+def _shipped(kind: str, root: Path) -> list[Path]:
+    """The shipped files of ``kind`` in ``root``, a copy of configs/ (never the repository's)."""
     if kind == "rig":
-        return [("rig", p) for p in sorted((config_dir() / "rigs").glob("*.toml"))]
+        return sorted((root / "rigs").glob("*.toml"))
     if kind == "model":
-        return [("model", config_dir() / f"{s}.toml") for s in ("leg", "thigh")]
-    if kind == "study":  # a copy of configs/ is made beside the test's files
-        return [("study", Path("studies") / "leg.toml")]
-    return [("settings", config_dir() / "optimise.toml")]
+        return [root / f"{s}.toml" for s in ("leg", "thigh")]
+    if kind == "study":  # beside the copied model and rig, so its relative paths hold
+        return [root / "studies" / "leg.toml"]
+    return [root / "optimise.toml"]
 
 
 def _load(kind: str, path: Path, profile: str) -> None:
@@ -473,7 +474,7 @@ def _load(kind: str, path: Path, profile: str) -> None:
 
     if kind == "rig":
         load_rig_spec(path)
-    elif kind == "study":  # written beside the shipped one: its relative paths still hold
+    elif kind == "study":
         load_study(path)
     elif kind == "model":  # the bounds are read when the decision variables are laid out
         ParameterSpace(load_segment(path), bottoming_out_m=0.05)
@@ -492,11 +493,8 @@ def test_every_field_of_the_wrong_type_is_a_user_error_never_a_crash(tmp_path, k
     from pedopt.errors import UserError
 
     crashes, checked = [], 0
-    if kind == "study":  # a study names its model and rig by relative paths: copy them all
-        shutil.copytree(config_dir(), tmp_path / "configs")
-    for _, source in _shipped(kind):
-        if kind == "study":
-            source = tmp_path / "configs" / source
+    shutil.copytree(config_dir(), tmp_path / "configs")
+    for source in _shipped(kind, tmp_path / "configs"):
         table = tomllib.loads(source.read_text())
         free_text = {"description", "source", "name", "citation", "sources", "notes"}
         for path, value in _leaves(table):
@@ -516,7 +514,6 @@ def test_every_field_of_the_wrong_type_is_a_user_error_never_a_crash(tmp_path, k
                 crashes.append(
                     f"{source.name}: {'.'.join(map(str, path))}: accepted {_wrong(value)!r}"
                 )
-            target.unlink()
     assert checked > 3
     assert not crashes, crashes
 
