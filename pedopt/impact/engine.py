@@ -1,0 +1,285 @@
+"""The planar multibody step of a strike: named state, one force evaluation, pure step.
+
+Every body has (y, z, phi) in maximal coordinates; joints are stiff penalty pins in the
+frame of their proximal body A (shear along A's normal, axial along A's axis), so the
+knee's latero-medial shear slider is the same law with a soft shear characteristic. The
+force laws are those of :mod:`pedopt.sim.forces` (restraints, damping, facet contact,
+supports, friction); this module only places them. Semi-implicit Euler: v += dt a, then
+q += dt v.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pedopt.impact import injuries
+from pedopt.impact.model import KNEE, ImpactModel
+from pedopt.sim.forces import (
+    damping_torque,
+    friction_force,
+    pwl_energy,
+    pwl_odd,
+    pwl_odd_energy,
+    pwl_odd_with_slopes,
+    pwl_with_slopes,
+    support_elastic_energy,
+    support_normal_force,
+)
+
+DT_S = 2e-5
+"""Time step: the stiffest mode (a 2e7 N/m pin between the 0.37 kg L4 and the foot) has
+omega dt ~ 0.3 at 2e-5 s, inside semi-implicit Euler's stability limit of 2. On the
+Table 4 strike, injury times at 4e-5, 2e-5, 1e-5 and 5e-6 s agree within 0.05 ms; the
+tests check convergence as dt halves. Twice the paper's bending step (1e-5 s), for speed."""
+
+
+@dataclass(frozen=True)
+class Options:
+    """Switches for verification: each ``False`` removes one dissipation or event."""
+
+    damping: bool = True
+    friction: bool = True
+    injuries: bool = True
+    vehicle: bool = True
+    anchor: bool = False  # the static solve's horizontal tie of the sole (no friction at rest)
+    gravity: bool = True
+
+
+@dataclass(frozen=True)
+class State:
+    """Everything that changes in a strike; trailing axis N designs."""
+
+    t: float
+    q: np.ndarray  # (B, 3, N) y, z, phi
+    v: np.ndarray  # (B, 3, N)
+    pmax: np.ndarray  # (P, N) deepest series penetration of each facet-band pair so far
+    shift: np.ndarray  # (P, N) offset of the unloading curve from that deepest point
+    broken: np.ndarray  # (J, N) bool: the joint is a post-fracture free joint
+    t_fracture: np.ndarray  # (J, N) time of fracture, NaN while intact
+    x_fracture: np.ndarray  # (J, N) |restraint moment| at the fracture (Nm)
+    t_knee: np.ndarray  # (3, N) first time of the knee's angle, shear, coupled criterion
+    x_knee: np.ndarray  # (3, N) the criterion's value then (rad, m, line sum)
+    work: np.ndarray  # (N,) work done on the limb by the vehicle
+
+
+@dataclass(frozen=True)
+class Forces:
+    """One evaluation: generalised forces and what the outputs and criteria need."""
+
+    gen: np.ndarray  # (B, 3, N)
+    phi: np.ndarray  # (J, N) joint angles phi_B - phi_A
+    m_el: np.ndarray  # (J, N) elastic restraint moment
+    m_d: np.ndarray  # (J, N) damping restraint moment
+    shear: np.ndarray  # (J, N) joint shear displacement along A's normal
+    axial: np.ndarray  # (J, N)
+    pen: np.ndarray  # (P, N) series penetration, 0 when out of band or clear
+    contact: np.ndarray  # (P, N) contact force magnitude (along -Y)
+    shift: np.ndarray  # (P, N) the unloading shift after this instant
+    ground: np.ndarray  # (S, N) ground normal force
+
+
+def start_state(m: ImpactModel, q: np.ndarray | None = None) -> State:
+    """At rest at ``q`` (default the model's start geometry), nothing broken."""
+    n = m.n
+    if q is None:
+        q = np.repeat(m.q0[:, :, None], n, axis=2)
+    j = m.ja.size
+    return State(
+        0.0,
+        q.copy(),
+        np.zeros_like(q),
+        np.zeros((m.p_facet.size, n)),
+        np.zeros((m.p_facet.size, n)),
+        np.zeros((j, n), bool),
+        np.full((j, n), np.nan),
+        np.full((j, n), np.nan),
+        np.full((3, n), np.nan),
+        np.full((3, n), np.nan),
+        np.zeros(n),
+    )
+
+
+def _cross(a, b) -> np.ndarray:
+    """cross(a, b) = a_y b_z - a_z b_y of (y, z) pairs: the torque of force b at lever a."""
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _points(q: np.ndarray, v: np.ndarray, cs: tuple, body: np.ndarray, r: np.ndarray):
+    """World position, velocity and lever ((y, z) pairs of (M, N)) of points r (M, 2).
+
+    ``cs`` holds cos and sin of every body's angle (B, N), computed once per evaluation.
+    """
+    c, s = cs[0][body], cs[1][body]
+    ry, rz = r[:, 0:1], r[:, 1:2]
+    ly, lz = c * ry - s * rz, s * ry + c * rz
+    w = v[body, 2]
+    return (q[body, 0] + ly, q[body, 1] + lz), (v[body, 0] - w * lz, v[body, 1] + w * ly), (ly, lz)
+
+
+def _apply(gen: np.ndarray, inc: np.ndarray, force: tuple, lever: tuple) -> None:
+    """Add forces at levers ((y, z) pairs of (M, N)) to gen (B, 3, N); inc (B, M) says where."""
+    gen[:, 0] += inc @ force[0]
+    gen[:, 1] += inc @ force[1]
+    gen[:, 2] += inc @ _cross(lever, force)
+
+
+def band_face(m: ImpactModel, t: float) -> np.ndarray:
+    """Y of each band's face at time t (the front moves along -Y at the set speed)."""
+    return m.y_front0 + m.band_offset - m.speed * t
+
+
+def contact_force(
+    m: ImpactModel, pen: np.ndarray, pmax: np.ndarray, shift: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Series skin-band force with hysteresis, and the unloading shift if pen is a new max.
+
+    On unloading from pmax the unloading curve is shifted by ``shift`` so that it passes
+    through the loading curve's point at pmax (a permanent set of the front); the force
+    never exceeds the loading curve. Returns (force, shift for a new maximum).
+    """
+    k = m.load_x.shape[0]
+    f_load = pwl_with_slopes(pen, m.load_x, m.load_s, k)
+    f_unl = pwl_with_slopes(np.maximum(pen - shift, 0.0), m.unl_x, m.unl_s, k)
+    loading = pen >= pmax
+    force = (pen > 0) * np.where(loading, f_load, np.minimum(f_load, f_unl))
+    new_shift = pen - pwl_with_slopes(f_load, m.unl_y, m.unl_inv_s, k)
+    return force, np.where(loading, new_shift, shift)
+
+
+def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
+    """All forces at state s (the one place the laws are applied)."""
+    q, v = s.q, s.v
+    n = q.shape[-1]
+    gen = np.zeros_like(q)
+    if o.gravity:
+        gen[:, 1] += (m.mass * m.gravity)[:, None]
+
+    # joints: penalty pin in A's frame, with the knee's shear slider; restraints
+    cs = (np.cos(q[:, 2]), np.sin(q[:, 2]))
+    pa, va, la = _points(q, v, cs, m.ja, m.ra)
+    pb, vb, lb = _points(q, v, cs, m.jb, m.rb)
+    d = (pb[0] - pa[0], pb[1] - pa[1])
+    dd = (vb[0] - va[0], vb[1] - va[1])
+    c, sn = cs[0][m.ja], cs[1][m.ja]
+    ay, az = m.axis[:, 0:1], m.axis[:, 1:2]
+    ax = (c * ay - sn * az, sn * ay + c * az)
+    nr = (-ax[1], ax[0])
+    shear, axial = d[0] * nr[0] + d[1] * nr[1], d[0] * ax[0] + d[1] * ax[1]
+    shear_rate = dd[0] * nr[0] + dd[1] * nr[1]
+    axial_rate = dd[0] * ax[0] + dd[1] * ax[1]
+    b = s.broken
+    k = np.where(b, m.res_k, m.pin_k)
+    c = np.where(b, m.res_c, m.pin_c) * o.damping
+    fs = k * shear + c * shear_rate
+    fa = k * axial + c * axial_rate
+    knee_shear = pwl_odd(shear[KNEE], m.shear_x, m.shear_y, m.shear_x.size)
+    fs[KNEE] = np.where(b[KNEE], fs[KNEE], knee_shear + m.shear_c * o.damping * shear_rate[KNEE])
+    f_on_a = (fs * nr[0] + fa * ax[0], fs * nr[1] + fa * ax[1])
+    _apply(gen, m.inc_a - m.inc_b, f_on_a, (0.0, 0.0))
+    # torques: levers on A and B, and d x F on A as the law lives in A's frame (zero for
+    # an isotropic pin)
+    gen[:, 2] += m.inc_a @ (_cross(la, f_on_a) + _cross(d, f_on_a)) - m.inc_b @ _cross(lb, f_on_a)
+
+    phi = q[m.jb, 2] - q[m.ja, 2]
+    rate = v[m.jb, 2] - v[m.ja, 2]
+    kk = m.r_x.shape[0]
+    m_el = np.where(b, m.res_bend_k * phi, pwl_odd_with_slopes(phi, m.r_x, m.r_slope, kk))
+    m_d = (
+        np.where(b, m.res_bend_c * rate, damping_torque(rate, m.r_c, m.r_limit, m.exponent))
+        * o.damping
+    )
+    torque = m_el + m_d
+    gen[:, 2] += m.inc_a @ torque - m.inc_b @ torque
+
+    # ground under the sole: unilateral penalty and regularised Coulomb friction
+    foot = np.full(m.sole.shape[0], m.n_bodies - 1)
+    ps, vs, ls = _points(q, v, cs, foot, m.sole)
+    normal = support_normal_force(ps[1], vs[1], m.ground_k, m.ground_c * o.damping, False)
+    if o.anchor:
+        tangent = -m.ground_k * (ps[0] - s_anchor(m, foot)[:, None])
+    else:
+        tangent = friction_force(vs[0], normal, m.mu * o.friction, m.v_reg)
+    gen[-1, 0] += tangent.sum(0)
+    gen[-1, 1] -= normal.sum(0)
+    gen[-1, 2] += _cross(ls, (tangent, -normal)).sum(0)
+
+    # vehicle bands against the skin facets (series skin + band law, hysteresis)
+    p_body = m.f_body[m.p_facet]
+    if o.vehicle and m.p_facet.size:
+        pf, _, lf = _points(q, v, cs, p_body, m.f_r[m.p_facet])
+        height = -pf[1]
+        inband = (height >= m.band_lo[m.p_band, None]) & (height <= m.band_hi[m.p_band, None])
+        pen = np.maximum(pf[0] - band_face(m, s.t)[m.p_band, None], 0.0) * inband
+        force, shift = contact_force(m, pen, s.pmax, s.shift)
+        gen[:, 0] -= m.inc_pair @ force
+        gen[:, 2] += m.inc_pair @ (lf[1] * force)  # cross(lever, (-F, 0)) = lever_z F
+    else:
+        pen = force = shift = np.zeros((m.p_facet.size, n))
+    return Forces(gen, phi, m_el, m_d, shear, axial, pen, force, shift, normal)
+
+
+def s_anchor(m: ImpactModel, foot: np.ndarray) -> np.ndarray:
+    """The sole points' Y in the start geometry (where the static solve ties them)."""
+    lever = m.sole
+    return m.q0[foot, 0] + lever[:, 0]
+
+
+def mass_matrix(m: ImpactModel) -> np.ndarray:
+    """(B, 3, 1) diagonal: mass, mass, inertia."""
+    return np.stack([m.mass, m.mass, m.inertia], axis=1)[:, :, None]
+
+
+def step(m: ImpactModel, s: State, dt: float, o: Options) -> tuple[State, Forces]:
+    """One semi-implicit Euler step; the forces of the step's start come back too."""
+    f = evaluate(m, s, o)
+    v = s.v + dt * f.gen / mass_matrix(m)
+    q = s.q + dt * v
+    t = s.t + dt
+    marks = (s.broken, s.t_fracture, s.x_fracture, s.t_knee, s.x_knee)
+    if o.injuries:
+        marks = injuries.update(m, f, *marks, s.t)
+    work = s.work + dt * m.speed * f.contact.sum(0) if o.vehicle else s.work
+    return (
+        replace(
+            s,
+            t=t,
+            q=q,
+            v=v,
+            pmax=np.maximum(s.pmax, f.pen),
+            shift=f.shift,
+            broken=marks[0],
+            t_fracture=marks[1],
+            x_fracture=marks[2],
+            t_knee=marks[3],
+            x_knee=marks[4],
+            work=work,
+        ),
+        f,
+    )
+
+
+def energy(m: ImpactModel, s: State, o: Options) -> dict[str, np.ndarray]:
+    """Energy terms (N,) of an intact, hysteresis-free model: kinetic, potential, work."""
+    mm = mass_matrix(m)
+    kinetic = 0.5 * (mm * s.v**2).sum(axis=(0, 1))
+    gravity = -(m.mass[:, None] * m.gravity * s.q[:, 1]).sum(0) if o.gravity else 0.0
+    f = evaluate(m, s, replace(o, damping=False))
+    pin = 0.5 * m.pin_k * (f.shear**2 + f.axial**2)
+    pin[KNEE] = 0.5 * m.pin_k * f.axial[KNEE] ** 2 + pwl_odd_energy(
+        f.shear[KNEE], m.shear_x, m.shear_y, m.shear_x.size
+    )
+    restraint = pwl_odd_energy(f.phi, m.r_x, m.r_y, m.r_x.shape[0])
+    foot = np.full(m.sole.shape[0], m.n_bodies - 1)
+    cs = (np.cos(s.q[:, 2]), np.sin(s.q[:, 2]))
+    ps, _, _ = _points(s.q, s.v, cs, foot, m.sole)
+    ground = support_elastic_energy(ps[1], m.ground_k, False).sum(0)
+    contact = pwl_energy(f.pen, m.load_x, m.load_y, m.load_x.shape[0]).sum(0)
+    stored = pin.sum(0) + restraint.sum(0) + ground + contact
+    return {
+        "kinetic": kinetic,
+        "potential": gravity + stored,
+        "work": s.work,
+        "total": kinetic + gravity + stored - s.work,
+    }
