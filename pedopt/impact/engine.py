@@ -130,17 +130,6 @@ def band_face(m: ImpactModel, t: float) -> np.ndarray:
     return m.y_front0 + m.band_offset - m.speed * t
 
 
-def edge_weight(m: ImpactModel, height: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each pair's band weight w(h) (1 inside, ramps over ``edge`` at both edges) and dw/dh."""
-    lo = m.band_lo[m.p_band, None]
-    hi = m.band_hi[m.p_band, None]
-    up = np.clip((height - lo) / m.edge, 0.0, 1.0)
-    down = np.clip((hi - height) / m.edge, 0.0, 1.0)
-    d_up = ((height > lo) & (height < lo + m.edge)) / m.edge
-    d_down = ((height < hi) & (height > hi - m.edge)) / m.edge
-    return up * down, d_up * down - d_down * up
-
-
 def contact_force(
     m: ImpactModel, pen: np.ndarray, pmax: np.ndarray, shift: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -221,15 +210,11 @@ def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
     if o.vehicle and m.p_facet.size:
         pf, _, lf = _points(q, v, cs, p_body, m.f_r[m.p_facet])
         height = -pf[1]
-        wgt, dwgt = edge_weight(m, height)
-        pen = np.maximum(pf[0] - band_face(m, s.t)[m.p_band, None], 0.0) * (wgt > 0)
+        inband = (height >= m.band_lo[m.p_band, None]) & (height <= m.band_hi[m.p_band, None])
+        pen = np.maximum(pf[0] - band_face(m, s.t)[m.p_band, None], 0.0) * inband
         force, shift = contact_force(m, pen, s.pmax, s.shift)
-        force = wgt * force
-        # the rounded edges: E = w(h) E_c(pen), so the facet feels -dE/dz = w'(h) E_c
-        lift = dwgt * pwl_energy(pen, m.load_x, m.load_y, m.load_x.shape[0])
         gen[:, 0] -= m.inc_pair @ force
-        gen[:, 1] += m.inc_pair @ lift
-        gen[:, 2] += m.inc_pair @ _cross(lf, (-force, lift))
+        gen[:, 2] += m.inc_pair @ (lf[1] * force)  # cross(lever, (-F, 0)) = lever_z F
     else:
         pen = force = shift = np.zeros((m.p_facet.size, n))
     return Forces(gen, phi, m_el, m_d, shear, axial, pen, force, shift, normal)
@@ -290,12 +275,7 @@ def energy(m: ImpactModel, s: State, o: Options) -> dict[str, np.ndarray]:
     cs = (np.cos(s.q[:, 2]), np.sin(s.q[:, 2]))
     ps, _, _ = _points(s.q, s.v, cs, foot, m.sole)
     ground = support_elastic_energy(ps[1], m.ground_k, False).sum(0)
-    if m.p_facet.size:
-        pf, _, _ = _points(s.q, s.v, cs, m.f_body[m.p_facet], m.f_r[m.p_facet])
-        wgt = edge_weight(m, -pf[1])[0]
-        contact = (wgt * pwl_energy(f.pen, m.load_x, m.load_y, m.load_x.shape[0])).sum(0)
-    else:
-        contact = 0.0
+    contact = pwl_energy(f.pen, m.load_x, m.load_y, m.load_x.shape[0]).sum(0)
     stored = pin.sum(0) + restraint.sum(0) + ground + contact
     return {
         "kinetic": kinetic,

@@ -100,7 +100,6 @@ class Vehicle:
     name: str
     speed_m_s: float
     bands: tuple[Band, ...]
-    edge_m: float
     source_path: Path
 
 
@@ -311,10 +310,7 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     """Read a vehicle file (default ``configs/vehicles/sedan.toml``)."""
     path = Path(path) if path is not None else default_vehicle_path()
     raw = load_toml(path)
-    check_fields(
-        raw, path, "", ["name", "speed_m_s", "edge_mm", "bands"], ["sharp_lower_ridge", "ridge"]
-    )
-    edge = length_mm(raw["edge_mm"], path, "edge_mm", 0.5, 50.0)
+    check_fields(raw, path, "", ["name", "speed_m_s", "bands"], ["sharp_lower_ridge", "ridge"])
     speed = number(raw["speed_m_s"], path, "speed_m_s", positive=True)
     if speed > MAX_SPEED_M_S:
         raise ModelFileError(
@@ -354,13 +350,4 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
                 )
     if not isinstance(raw["name"], str):
         raise ModelFileError(path, "name", "expected a name in quotes")
-    for b in bands:
-        if b.height_m[1] - b.height_m[0] < 2 * edge:
-            raise ModelFileError(
-                path,
-                "edge_mm",
-                f"{edge / MM:g} mm rounds off all of band {b.name!r} "
-                f"({(b.height_m[1] - b.height_m[0]) / MM:g} mm tall); expected at most half "
-                "the smallest band's height",
-            )
-    return Vehicle(raw["name"], speed, tuple(bands), edge, path)
+    return Vehicle(raw["name"], speed, tuple(bands), path)

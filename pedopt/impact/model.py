@@ -197,7 +197,6 @@ class ImpactModel:
     inc_pair: np.ndarray  # (B, P) the body of each facet-band pair
     speed: float
     y_front0: float
-    edge: float
     gravity: float = 9.81
     sensors: tuple[int, int] = (4, 5)
     cfc: float = 180.0
@@ -507,7 +506,6 @@ def build_model(
         unl_y=tables["unl"][1],
         speed=float(speed if speed is not None else (vehicle.speed_m_s if vehicle else 0.0)),
         y_front0=0.0,
-        edge=vehicle.edge_m if vehicle is not None else 0.005,
         sensors=sensors,
         cfc=ped.cfc,
         labels=thigh_d.labels
