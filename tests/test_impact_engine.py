@@ -1,0 +1,171 @@
+"""The impact engine's physics: energy, standing, momentum, time step, fracture switch.
+
+The designs are the paper's Table 4 (decoded from the model files) with an assumed damping
+rate limit of 20 rad/s, so no bending simulation runs here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pedopt.impact import engine, strike
+from pedopt.impact.files import load_pedestrian, load_vehicle
+from pedopt.impact.model import HIP, KNEE, LEG_JOINTS, limb_from_chars
+from pedopt.study import load_study
+
+PAPER_INJURY = {"thigh": [np.nan, 492.0, 280.0], "leg": [131.0, 344.0, 177.0]}
+
+
+def limb(segment: str, n: int = 1, injury: list[float] | None = None):
+    study = load_study(segment)
+    x = np.repeat(study.space.table4(), n, axis=0)
+    chars = study.space.decode(x, check_bounds=False)
+    inj = np.repeat(np.array(injury or PAPER_INJURY[segment])[:, None], n, axis=1)
+    return limb_from_chars(
+        segment, chars, np.full((3, n), 20.0), 0.06, inj, ("t4",) * n, "test: Table 4"
+    )
+
+
+@pytest.fixture(scope="module")
+def conservative():
+    """Table 4 limb struck by the sedan, hysteresis off (the model and its standing start)."""
+    return strike.prepare(
+        load_pedestrian(), limb("thigh"), limb("leg"), load_vehicle(), hysteresis=False
+    )
+
+
+@pytest.fixture(scope="module")
+def struck():
+    return strike.prepare(load_pedestrian(), limb("thigh"), limb("leg"), load_vehicle())
+
+
+OFF = engine.Options(damping=False, friction=False, injuries=False)
+
+
+def test_energy_is_conserved_with_damping_friction_and_hysteresis_off(conservative):
+    m, s = conservative
+    e0 = engine.energy(m, s, OFF)["total"]
+    drift = []
+    for i in range(int(round(0.035 / engine.DT_S))):
+        s, _ = engine.step(m, s, engine.DT_S, OFF)
+        if i % 25 == 0:
+            drift.append(engine.energy(m, s, OFF)["total"] - e0)
+    work = float(s.work[0])
+    # the vehicle does kJ of work; semi-implicit Euler's energy error is O(dt): at
+    # dt = 2e-5 s it stays within 0.25 % of that work (measured 0.07 %)
+    assert work > 1000.0
+    assert np.max(np.abs(drift)) < 2.5e-3 * work
+
+
+def test_the_contact_is_dissipative_with_hysteresis_on(struck):
+    m, s = struck
+    o = replace(OFF, injuries=False)
+    e0 = engine.energy(m, s, o)["total"]
+    for _ in range(int(round(0.025 / engine.DT_S))):
+        s, _ = engine.step(m, s, engine.DT_S, o)
+    # the loading curve's energy over-counts what an unloading facet holds: the total
+    # energy as computed may only fall below the start (energy lost to the front)
+    assert (engine.energy(m, s, o)["total"] - e0)[0] < -1.0
+
+
+def test_standing_without_a_vehicle_only_settles(struck):
+    m, s = struck
+    weight = (m.mass.sum()) * m.gravity
+    f = engine.evaluate(m, s, engine.Options(vehicle=False))
+    assert f.ground.sum() == pytest.approx(weight, rel=1e-6)  # the ground carries everyone
+    # the settling from the unloaded geometry is small: the hip sinks less than 2 mm
+    assert 0 < s.q[0, 1, 0] - m.q0[0, 1] < 2e-3
+    st = strike.run(m, s, 0.035, options=engine.Options(vehicle=False))
+    moved = np.abs(st.histories["q"] - s.q[None]).max()
+    assert moved < 1e-6  # m or rad over 35 ms
+    assert np.isnan(st.final.t_fracture).all()
+
+
+def test_a_free_limb_takes_the_impulse_the_band_delivers(struck):
+    m, s = struck
+    free = replace(m, ground_k=0.0, ground_c=0.0, mu=0.0)
+    o = engine.Options(gravity=False, injuries=False)
+    impulse = np.zeros(m.n)
+    vz = []
+    for _ in range(int(round(0.01 / engine.DT_S))):
+        s, f = engine.step(free, s, engine.DT_S, o)
+        impulse += engine.DT_S * f.contact.sum(0)
+        vz.append((m.mass[:, None] * s.v[:, 1]).sum(0))
+    momentum_y = (m.mass[:, None] * s.v[:, 0]).sum(0)
+    assert impulse[0] > 5.0  # N s: the band really struck
+    # the band pushes along -Y, and nothing else acts on the free limb in Y
+    assert momentum_y == pytest.approx(-impulse, rel=1e-9)
+    # vertical: only the rounded band edges push, and their impulse is small
+    assert np.max(np.abs(vz)) < 0.05 * impulse[0]
+
+
+def test_results_converge_as_the_time_step_halves(struck):
+    m, s = struck
+    valgus = {}
+    for dt in (8e-5, 4e-5, 2e-5):
+        st = strike.run(m, s, 0.012, dt=dt, every=1e-3)
+        valgus[dt] = -st.histories["phi"][:, KNEE, 0]
+    e1 = np.max(np.abs(valgus[8e-5] - valgus[4e-5]))
+    e2 = np.max(np.abs(valgus[4e-5] - valgus[2e-5]))
+    assert np.degrees(valgus[2e-5]).max() > 2.0  # the knee really bends in 12 ms
+    assert e2 < e1 and np.degrees(e2) < 0.05
+
+
+def test_a_restraint_fractures_when_its_moment_reaches_the_criterion(struck):
+    m, s0 = struck
+    j = LEG_JOINTS[2]  # the distal leg restraint
+    no_injury = engine.Options(injuries=False)
+    st = strike.run(m, s0, 0.008, options=no_injury, every=engine.DT_S)
+    moment = np.abs(st.histories["m_el"][:, j, 0] + st.histories["m_d"][:, j, 0])
+    k = int(np.argmax(moment > 0.6 * moment.max()))  # a sample on the rise
+    assert 0.001 < st.time[k] < 0.008 and np.all(moment[:k] < moment[k])
+    criterion = m.injury_Nm.copy()
+    criterion[:] = np.nan
+    criterion[j] = moment[k]
+    hand = replace(m, injury_Nm=criterion)
+    st2 = strike.run(hand, s0, 0.008, every=engine.DT_S)
+    assert st2.final.t_fracture[j, 0] == pytest.approx(st.time[k], abs=1e-9)
+    assert np.isnan(np.delete(st2.final.t_fracture[:, 0], j)).all()
+    # up to the fracture nothing differs; afterwards only the residual restraint acts
+    assert np.array_equal(st2.histories["q"][: k + 1], st.histories["q"][: k + 1])
+    after = slice(k + 1, None)
+    phi = st2.histories["phi"][after, j, 0]
+    assert np.allclose(st2.histories["m_el"][after, j, 0], m.res_bend_k * phi)
+    assert np.abs(st2.histories["m_el"][after, j, 0]).max() < 0.05 * moment[k]
+
+
+def test_a_fractured_joint_is_free_in_shear_and_moment(struck):
+    m, s = struck
+    j = LEG_JOINTS[1]
+    q = s.q.copy()
+    q[j + 1, 0] += 1e-3  # shift the distal body 1 mm along Y: a shear of the joint
+    q[j + 1, 2] += 0.05  # and bend the joint by 0.05 rad
+    o = engine.Options(vehicle=False, gravity=False, damping=False)
+    intact = engine.evaluate(m, replace(s, q=q), o)
+    broken_state = replace(s, q=q, broken=s.broken.copy())
+    broken_state.broken[j] = True
+    broken = engine.evaluate(m, broken_state, o)
+    assert abs(intact.m_el[j, 0]) > 10.0
+    assert broken.m_el[j, 0] == pytest.approx(m.res_bend_k * broken.phi[j, 0])
+    # the pin's pull on the distal body: the intact pin's stiffness, then the residual's
+    pull = -broken.gen[j + 1, 0, 0]
+    shear_plus_axial = np.hypot(broken.shear[j, 0], broken.axial[j, 0])
+    assert pull == pytest.approx(m.res_k * shear_plus_axial, rel=0.2)
+    assert -intact.gen[j + 1, 0, 0] > 100 * pull
+
+
+def test_every_design_of_a_batch_strikes_as_it_would_alone(struck):
+    m1, s1 = struck
+    ped, veh = load_pedestrian(), load_vehicle()
+    thigh = limb("thigh", 2)
+    leg = limb("leg", 2, injury=[131.0, 344.0, 177.0])
+    leg = replace(leg, injury_Nm=leg.injury_Nm * np.array([1.0, 0.5]))
+    m2, s2 = strike.prepare(ped, thigh, leg, veh)
+    a = strike.run(m1, s1, 0.01, every=1e-3)
+    b = strike.run(m2, s2, 0.01, every=1e-3)
+    assert np.allclose(b.histories["q"][..., 0], a.histories["q"][..., 0], atol=1e-12)
+    assert not np.allclose(b.histories["q"][..., 1], a.histories["q"][..., 0], atol=1e-6)
+    assert HIP == 0
