@@ -13,7 +13,7 @@ import pytest
 
 from pedopt.impact import engine, strike
 from pedopt.impact.files import load_pedestrian, load_vehicle
-from pedopt.impact.model import HIP, KNEE, LEG_JOINTS, limb_from_chars
+from pedopt.impact.model import KNEE, LEG_JOINTS, limb_from_chars
 from pedopt.study import load_study
 
 PAPER_INJURY = {"thigh": [np.nan, 492.0, 280.0], "leg": [131.0, 344.0, 177.0]}
@@ -29,12 +29,31 @@ def limb(segment: str, n: int = 1, injury: list[float] | None = None):
     )
 
 
+WALL = """
+name = "a flat front: one band from the ground to above the hip"
+speed_m_s = 11.1
+[[bands]]
+name = "wall"
+height_mm = [0.0, 1200.0]
+offset_mm = 0.0
+penetration_mm = [20.0, 50.0, 100.0]
+loading_N_mm = [5.0, 20.0, 80.0]
+unloading_N_mm = [1.0, 8.0, 80.0]
+"""
+
+
 @pytest.fixture(scope="module")
-def conservative():
-    """Table 4 limb struck by the sedan, hysteresis off (the model and its standing start)."""
-    return strike.prepare(
-        load_pedestrian(), limb("thigh"), limb("leg"), load_vehicle(), hysteresis=False
-    )
+def wall(tmp_path_factory):
+    """A band no facet can slide out of: its edges are beyond the limb."""
+    path = tmp_path_factory.mktemp("vehicle") / "wall.toml"
+    path.write_text(WALL)
+    return load_vehicle(path)
+
+
+@pytest.fixture(scope="module")
+def conservative(wall):
+    """Table 4 limb struck by the wall, hysteresis off (the model and its standing start)."""
+    return strike.prepare(load_pedestrian(), limb("thigh"), limb("leg"), wall, hysteresis=False)
 
 
 @pytest.fixture(scope="module")
@@ -55,20 +74,20 @@ def test_energy_is_conserved_with_damping_friction_and_hysteresis_off(conservati
             drift.append(engine.energy(m, s, OFF)["total"] - e0)
     work = float(s.work[0])
     # the vehicle does kJ of work; semi-implicit Euler's energy error is O(dt): at
-    # dt = 2e-5 s it stays within 0.25 % of that work (measured 0.07 %)
+    # dt = 2e-5 s it stays within 0.25 % of that work
     assert work > 1000.0
     assert np.max(np.abs(drift)) < 2.5e-3 * work
 
 
-def test_the_contact_is_dissipative_with_hysteresis_on(struck):
-    m, s = struck
-    o = replace(OFF, injuries=False)
-    e0 = engine.energy(m, s, o)["total"]
-    for _ in range(int(round(0.025 / engine.DT_S))):
-        s, _ = engine.step(m, s, engine.DT_S, o)
-    # the loading curve's energy over-counts what an unloading facet holds: the total
-    # energy as computed may only fall below the start (energy lost to the front)
-    assert (engine.energy(m, s, o)["total"] - e0)[0] < -1.0
+def test_the_contact_is_dissipative_with_hysteresis_on(wall):
+    m, s = strike.prepare(load_pedestrian(), limb("thigh"), limb("leg"), wall)
+    e0 = engine.energy(m, s, OFF)["total"]
+    for _ in range(int(round(0.035 / engine.DT_S))):
+        s, _ = engine.step(m, s, engine.DT_S, OFF)
+    # energy() counts the loading curve's energy, more than an unloading facet holds, so
+    # with hysteresis the total can only fall (what the front kept): by 2.8 % of the work
+    # here, ten times the conservative case's tolerance
+    assert (engine.energy(m, s, OFF)["total"] - e0)[0] < -0.01 * s.work[0]
 
 
 def test_standing_without_a_vehicle_only_settles(struck):
@@ -98,15 +117,15 @@ def test_a_free_limb_takes_the_impulse_the_band_delivers(struck):
     assert impulse[0] > 5.0  # N s: the band really struck
     # the band pushes along -Y, and nothing else acts on the free limb in Y
     assert momentum_y == pytest.approx(-impulse, rel=1e-9)
-    # vertical: only the rounded band edges push, and their impulse is small
-    assert np.max(np.abs(vz)) < 0.05 * impulse[0]
+    # vertical: nothing pushes the free limb along Z
+    assert np.max(np.abs(vz)) < 1e-9 * impulse[0]
 
 
 def test_results_converge_as_the_time_step_halves(struck):
     m, s = struck
     valgus = {}
     for dt in (8e-5, 4e-5, 2e-5):
-        st = strike.run(m, s, 0.012, dt=dt, every=1e-3)
+        st = strike.run(m, s, 0.012, dt=dt, every=8e-4)
         valgus[dt] = -st.histories["phi"][:, KNEE, 0]
     e1 = np.max(np.abs(valgus[8e-5] - valgus[4e-5]))
     e2 = np.max(np.abs(valgus[4e-5] - valgus[2e-5]))
@@ -139,33 +158,38 @@ def test_a_restraint_fractures_when_its_moment_reaches_the_criterion(struck):
 
 def test_a_fractured_joint_is_free_in_shear_and_moment(struck):
     m, s = struck
-    j = LEG_JOINTS[1]
-    q = s.q.copy()
-    q[j + 1, 0] += 1e-3  # shift the distal body 1 mm along Y: a shear of the joint
-    q[j + 1, 2] += 0.05  # and bend the joint by 0.05 rad
+    j = LEG_JOINTS[1]  # between bodies j and j + 1
     o = engine.Options(vehicle=False, gravity=False, damping=False)
+    broken = s.broken.copy()
+    broken[j] = True
+    # shear: every body beyond the joint moved 1 mm along Y, so only joint j is strained
+    q = s.q.copy()
+    q[j + 1 :, 0] += 1e-3
+    pulls = []
+    for b in (s.broken, broken):
+        f = engine.evaluate(m, replace(s, q=q, broken=b), o)
+        pulls.append(-f.gen[j + 1 :, 0, 0].sum())  # the pin's pull on the distal chain
+    strain = np.hypot(f.shear[j, 0], f.axial[j, 0])
+    assert pulls[0] == pytest.approx(m.pin_k * strain, rel=1e-3)
+    assert pulls[1] == pytest.approx(m.res_k * strain, rel=1e-3)
+    # moment: the distal body turned 0.05 rad about its CG
+    q = s.q.copy()
+    q[j + 1, 2] += 0.05
     intact = engine.evaluate(m, replace(s, q=q), o)
-    broken_state = replace(s, q=q, broken=s.broken.copy())
-    broken_state.broken[j] = True
-    broken = engine.evaluate(m, broken_state, o)
+    free = engine.evaluate(m, replace(s, q=q, broken=broken), o)
     assert abs(intact.m_el[j, 0]) > 10.0
-    assert broken.m_el[j, 0] == pytest.approx(m.res_bend_k * broken.phi[j, 0])
-    # the pin's pull on the distal body: the intact pin's stiffness, then the residual's
-    pull = -broken.gen[j + 1, 0, 0]
-    shear_plus_axial = np.hypot(broken.shear[j, 0], broken.axial[j, 0])
-    assert pull == pytest.approx(m.res_k * shear_plus_axial, rel=0.2)
-    assert -intact.gen[j + 1, 0, 0] > 100 * pull
+    assert free.m_el[j, 0] == pytest.approx(m.res_bend_k * free.phi[j, 0])
+    assert abs(free.m_el[j, 0]) < 0.05 * abs(intact.m_el[j, 0])
 
 
 def test_every_design_of_a_batch_strikes_as_it_would_alone(struck):
     m1, s1 = struck
     ped, veh = load_pedestrian(), load_vehicle()
     thigh = limb("thigh", 2)
-    leg = limb("leg", 2, injury=[131.0, 344.0, 177.0])
-    leg = replace(leg, injury_Nm=leg.injury_Nm * np.array([1.0, 0.5]))
+    leg = limb("leg", 2)
+    leg = replace(leg, damping=leg.damping * np.array([1.0, 3.0]))  # design 1 differs
     m2, s2 = strike.prepare(ped, thigh, leg, veh)
     a = strike.run(m1, s1, 0.01, every=1e-3)
     b = strike.run(m2, s2, 0.01, every=1e-3)
     assert np.allclose(b.histories["q"][..., 0], a.histories["q"][..., 0], atol=1e-12)
     assert not np.allclose(b.histories["q"][..., 1], a.histories["q"][..., 0], atol=1e-6)
-    assert HIP == 0

@@ -102,12 +102,3 @@ def test_a_broken_pedestrian_file_names_its_rule_in_one_line(tmp_path, old, new,
         load_pedestrian(path)
     text = str(err.value)
     assert message in text and "\n" not in text and str(path) in text
-
-
-def test_a_band_edge_rounding_off_a_whole_band_is_refused(tmp_path):
-    path = _variant(
-        tmp_path, default_vehicle_path(), "sharp_lower_ridge = false", "sharp_lower_ridge = true"
-    )
-    path = _variant(tmp_path, path, "edge_mm = 5.0", "edge_mm = 20.0")
-    with pytest.raises(ModelFileError, match="rounds off all of band 'sharp lower ridge'"):
-        load_vehicle(path)
