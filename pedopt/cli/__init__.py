@@ -35,6 +35,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("uncertainty", "spread, Sobol' indices and identifiability of a run's injury moments"),
     ("validate", "a run's design(s) at test speed and quasi-statically, against the 1.69 ratio"),
     ("export", "export a design's characteristics (JSON or MADYMO XML)"),
+    ("impact", "strike the calibrated leg and thigh with a vehicle front (planar, lateral)"),
     ("report", "write a self-contained HTML report of a run"),
     ("bench", "measure simulator and calibration speed"),
 )

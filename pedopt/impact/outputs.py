@@ -1,0 +1,228 @@
+"""A strike's files: histories.csv, events.csv, targets.csv, impact.png, frames.png.
+
+Signs in every file are SAE J211 (+Y right = lateral for the struck right limb, +Z down);
+the paper's "upward" acceleration is -Z and is reported as such with its magnitude.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from pedopt.impact import injuries
+from pedopt.impact.model import JOINT_NAMES, KNEE, LEG_JOINTS
+from pedopt.impact.strike import Strike, sensor_kinematics
+from pedopt.io import atomic_savefig, atomic_write_csv
+
+G = 9.81
+FRAME_TIMES_MS = (0, 5, 10, 15, 20, 25, 35)  # the paper's Figure 8
+RATE_WINDOW_S = 2e-3
+RATE_SPAN_S = 10e-3
+PAPER_TARGETS = {
+    "distal leg injury time": (5.9, "ms", "paper, Results: leg injury at 5.9 ms"),
+    "knee injury time": (14.4, "ms", "paper, Results: knee injury at 14.4 ms"),
+    "initial valgus rate": (3.0, "deg/ms", "paper, Results: about 3 deg/ms, model and PMHS"),
+    "thigh first upward (-Z) acceleration": (107.0, "g", "paper, Results: 107 g upward"),
+    "thigh then downward (+Z) acceleration": (54.0, "g", "paper, Results: then 54 g down"),
+    "leg first downward (+Z) acceleration": (82.0, "g", "paper, Results: 82 g downward"),
+    "leg then upward (-Z) acceleration": (170.0, "g", "paper, Results: then 170 g upward"),
+}
+
+
+def histories_frame(st: Strike) -> pd.DataFrame:
+    """One row per sample and design: angles, knee, moments, band forces, sensors."""
+    h, m = st.histories, st.model
+    sens = sensor_kinematics(st)
+    rows: dict[str, np.ndarray] = {}
+    n_s, n = st.time.size, m.n
+    rows["design"] = np.tile(np.arange(n), n_s)
+    rows["time_ms"] = np.repeat(st.time * 1e3, n)
+    for j, name in enumerate(JOINT_NAMES):
+        rows[f"{name}_angle_deg"] = np.degrees(h["phi"][:, j]).ravel()
+    rows["knee_valgus_deg"] = np.degrees(injuries.valgus(h["phi"][:, KNEE])).ravel()
+    rows["knee_shear_mm"] = (h["shear"][:, KNEE] * 1e3).ravel()
+    for j, name in enumerate(JOINT_NAMES):
+        rows[f"{name}_moment_Nm"] = (h["m_el"][:, j] + h["m_d"][:, j]).ravel()
+    for b, name in enumerate(m.band_names):
+        rows[f"band_{name.replace(' ', '_')}_force_N"] = h["band"][:, b].ravel()
+    for part in ("thigh", "leg"):
+        for c, axis in enumerate("yz"):
+            rows[f"{part}_v{axis}_m_s"] = sens[f"{part}_velocity"][:, c].ravel()
+            rows[f"{part}_a{axis}_g_cfc{m.cfc:g}"] = (
+                sens[f"{part}_acceleration"][:, c] / G
+            ).ravel()
+    return pd.DataFrame(rows)
+
+
+def _peak_after(signal: np.ndarray, time: np.ndarray, after: float) -> tuple[float, float]:
+    keep = time >= after
+    if not keep.any():
+        return float("nan"), float("nan")
+    k = int(np.argmax(signal[keep]))
+    return float(signal[keep][k]), float(time[keep][k])
+
+
+def targets_frame(st: Strike, design: int = 0) -> pd.DataFrame:
+    """pedopt's values beside the paper's (not tuned: assumptions are not fitted to them)."""
+    m, f, t = st.model, st.final, st.time
+    sens = sensor_kinematics(st)
+    valgus = injuries.valgus(st.histories["phi"][:, KNEE, design])
+    step = max(int(round(RATE_WINDOW_S / np.mean(np.diff(t)))), 1)
+    early = t <= RATE_SPAN_S
+    rate = (valgus[step:] - valgus[:-step]) / (t[step:] - t[:-step])
+    rate = rate[early[step:]]
+    thigh_z = sens["thigh_acceleration"][:, 1, design] / G
+    leg_z = sens["leg_acceleration"][:, 1, design] / G
+    th_up, th_up_t = _peak_after(-thigh_z, t, 0.0)
+    th_down, _ = _peak_after(thigh_z, t, th_up_t)
+    leg_down, leg_down_t = _peak_after(leg_z, t, 0.0)
+    leg_up, _ = _peak_after(-leg_z, t, leg_down_t)
+    values = {
+        "distal leg injury time": f.t_fracture[LEG_JOINTS[2], design] * 1e3,
+        "knee injury time": f.t_fracture[KNEE, design] * 1e3,
+        "initial valgus rate": np.degrees(np.max(rate)) * 1e-3 if rate.size else np.nan,
+        "thigh first upward (-Z) acceleration": th_up,
+        "thigh then downward (+Z) acceleration": th_down,
+        "leg first downward (+Z) acceleration": leg_down,
+        "leg then upward (-Z) acceleration": leg_up,
+    }
+    definitions = {
+        "initial valgus rate": f"largest valgus rate over {RATE_WINDOW_S * 1e3:g} ms in the "
+        f"first {RATE_SPAN_S * 1e3:g} ms",
+        "thigh first upward (-Z) acceleration": "largest -Z peak (CFC) at the thigh sensor",
+        "thigh then downward (+Z) acceleration": "largest +Z peak after it",
+        "leg first downward (+Z) acceleration": "largest +Z peak (CFC) at the leg sensor",
+        "leg then upward (-Z) acceleration": "largest -Z peak after it",
+        "distal leg injury time": "fracture of the distal leg restraint (NaN: none)",
+        "knee injury time": f"knee fracture ({m.knee_fracture_on} criteria; NaN: none)",
+    }
+    rows = []
+    for name, (paper, unit, source) in PAPER_TARGETS.items():
+        rows.append(
+            {
+                "quantity": name,
+                "pedopt": float(values[name]),
+                "paper": paper,
+                "unit": unit,
+                "definition": definitions[name],
+                "paper_source": source,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def events_frame(st: Strike) -> pd.DataFrame:
+    rows = injuries.events(st.model, st.final)
+    cols = ["design", "label", "time_ms", "place", "criterion", "value", "unit"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def ankle_peaks(st: Strike) -> pd.DataFrame:
+    """Peak ankle inversion/eversion angles (deg) per design (no risk function given)."""
+    a = np.degrees(st.histories["phi"][:, -1])
+    return pd.DataFrame({"design": np.arange(st.model.n), "max_deg": a.max(0), "min_deg": a.min(0)})
+
+
+def plot_impact(st: Strike, design: int = 0) -> Figure:
+    """Knee valgus, thigh and leg Z accelerations, leg Y velocity; injuries marked."""
+    sens = sensor_kinematics(st)
+    t = st.time * 1e3
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True)
+    panels = [
+        (np.degrees(injuries.valgus(st.histories["phi"][:, KNEE, design])), "knee valgus (deg)"),
+        (sens["thigh_acceleration"][:, 1, design] / G, "thigh Z acceleration (g, +down)"),
+        (sens["leg_acceleration"][:, 1, design] / G, "leg Z acceleration (g, +down)"),
+        (sens["leg_velocity"][:, 0, design], "leg Y velocity (m/s, +right)"),
+    ]
+    marks = [
+        (st.final.t_fracture[j, design] * 1e3, name)
+        for j, name in enumerate(JOINT_NAMES)
+        if np.isfinite(st.final.t_fracture[j, design])
+    ]
+    for ax, (y, label) in zip(axes.ravel(), panels, strict=True):
+        ax.plot(t, y, color="C0")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        for tm, name in marks:
+            ax.axvline(tm, color="C3", ls="--", lw=0.8)
+            ax.text(tm, ax.get_ylim()[1], f" {name} {tm:.1f} ms", color="C3", fontsize=7, va="top")
+    for ax in axes[1]:
+        ax.set_xlabel("time (ms)")
+    fig.suptitle(
+        f"pedopt impact, design {st.model.labels[design] if st.model.labels else design}: "
+        f"planar frontal model (no contralateral leg, no torso); CFC {st.model.cfc:g}",
+        fontsize=9,
+    )
+    return fig
+
+
+def plot_frames(st: Strike, design: int = 0) -> Figure:
+    """Posterior-view stick figure and vehicle profile at the paper's Figure 8 times."""
+    m = st.model
+    times = [tm for tm in FRAME_TIMES_MS if tm * 1e-3 <= st.time[-1] + 1e-9]
+    fig = Figure(figsize=(2.0 * len(times), 4.5), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(times), sharey=True))
+    for ax, tm in zip(axes, times, strict=True):
+        k = int(np.argmin(np.abs(st.time - tm * 1e-3)))
+        q = st.histories["q"][k, :, :, design]
+        c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
+        pts = []
+        for j in range(m.ja.size):
+            a = m.ja[j]
+            r = m.ra[j]
+            pts.append(q[a, :2] + np.array([c[a] * r[0] - s[a] * r[1], s[a] * r[0] + c[a] * r[1]]))
+        foot = q[-1, :2]
+        pts = np.array(pts + [foot])
+        # posterior view: the viewer looks along +X, so +Y (right) is to the right
+        ax.plot(pts[:, 0] * 1e3, -pts[:, 1] * 1e3, "-o", color="C0", ms=3)
+        for b in range(m.band_lo.size):
+            y = (m.y_front0 + m.band_offset[b] - m.speed * st.time[k]) * 1e3
+            ax.fill_betweenx(
+                [m.band_lo[b] * 1e3, m.band_hi[b] * 1e3], y, y + 150, color="0.6", alpha=0.6
+            )
+        ax.axhline(0, color="k", lw=0.8)
+        broken = [
+            JOINT_NAMES[j] for j in range(m.ja.size) if st.final.t_fracture[j, design] <= st.time[k]
+        ]
+        ax.set_title(f"{tm} ms" + ("\n" + ", ".join(broken) if broken else ""), fontsize=8)
+        ax.set_xlim(-250, 250)
+        ax.set_aspect("equal")
+        ax.set_xlabel("Y (mm)")
+    axes[0].set_ylabel("height above ground (mm)")
+    return fig
+
+
+def write_outputs(st: Strike, out: Path, *, plots: bool = True) -> dict[str, Path]:
+    """Write every file of a strike into ``out``; return them by name."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = {
+        "histories": atomic_write_csv(out / "histories.csv", histories_frame(st)),
+        "events": atomic_write_csv(out / "events.csv", events_frame(st)),
+        "targets": atomic_write_csv(out / "targets.csv", targets_frame(st)),
+        "ankle": atomic_write_csv(out / "ankle.csv", ankle_peaks(st)),
+    }
+    if plots:
+        files["impact"] = atomic_savefig(out / "impact.png", plot_impact(st))
+        files["frames"] = atomic_savefig(out / "frames.png", plot_frames(st))
+    return files
+
+
+def summary(st: Strike, design: int = 0) -> list[str]:
+    """Lines for the terminal: injuries in order, the first knee criterion, the targets."""
+    lines = []
+    for r in injuries.events(st.model, st.final):
+        if r["design"] == design:
+            lines.append(
+                f"  {r['time_ms']:6.2f} ms  {r['place']:<12} {r['criterion']} "
+                f"({r['value']:.1f} {r['unit']})"
+            )
+    lines.append(f"  first knee criterion: {injuries.first_knee_criterion(st.final, design)}")
+    return lines
+
+
+__all__: list[Any] = ["write_outputs", "targets_frame", "histories_frame", "summary"]
