@@ -28,11 +28,11 @@ from pedopt.sim.forces import (
     support_normal_force,
 )
 
-DT_S = 2e-5
-"""Time step: the stiffest mode (a 2e7 N/m pin between the 0.37 kg L4 and the foot) has
-omega dt ~ 0.3 at 2e-5 s, inside semi-implicit Euler's stability limit of 2. On the
-Table 4 strike, injury times at 4e-5, 2e-5, 1e-5 and 5e-6 s agree within 0.05 ms; the
-tests check convergence as dt halves. Twice the paper's bending step (1e-5 s), for speed."""
+DT_S = 4e-5
+"""Time step. The stiffest mode (a 2e7 N/m pin between the 0.37 kg L4 and the foot) has
+omega dt ~ 0.6 at 4e-5 s, inside semi-implicit Euler's stability limit of 2. On the
+Table 4 strike the injury times at 4e-5, 2e-5, 1e-5 and 5e-6 s agree within 0.05 ms,
+and a test checks convergence as dt halves; 4e-5 s keeps one 35 ms strike near 1 s."""
 
 
 @dataclass(frozen=True)
@@ -226,15 +226,10 @@ def s_anchor(m: ImpactModel, foot: np.ndarray) -> np.ndarray:
     return m.q0[foot, 0] + lever[:, 0]
 
 
-def mass_matrix(m: ImpactModel) -> np.ndarray:
-    """(B, 3, 1) diagonal: mass, mass, inertia."""
-    return np.stack([m.mass, m.mass, m.inertia], axis=1)[:, :, None]
-
-
 def step(m: ImpactModel, s: State, dt: float, o: Options) -> tuple[State, Forces]:
     """One semi-implicit Euler step; the forces of the step's start come back too."""
     f = evaluate(m, s, o)
-    v = s.v + dt * f.gen / mass_matrix(m)
+    v = s.v + dt * f.gen * m.inv_mass
     q = s.q + dt * v
     t = s.t + dt
     marks = (s.broken, s.t_fracture, s.x_fracture, s.t_knee, s.x_knee)
@@ -262,7 +257,7 @@ def step(m: ImpactModel, s: State, dt: float, o: Options) -> tuple[State, Forces
 
 def energy(m: ImpactModel, s: State, o: Options) -> dict[str, np.ndarray]:
     """Energy terms (N,) of an intact, hysteresis-free model: kinetic, potential, work."""
-    mm = mass_matrix(m)
+    mm = 1.0 / m.inv_mass
     kinetic = 0.5 * (mm * s.v**2).sum(axis=(0, 1))
     gravity = -(m.mass[:, None] * m.gravity * s.q[:, 1]).sum(0) if o.gravity else 0.0
     f = evaluate(m, s, replace(o, damping=False))

@@ -139,6 +139,7 @@ class ImpactModel:
     n: int
     mass: np.ndarray  # (B,)
     inertia: np.ndarray  # (B,)
+    inv_mass: np.ndarray  # (B, 3, 1): 1 / (mass, mass, inertia)
     q0: np.ndarray  # (B, 3) start geometry (y, z, phi = 0)
     # joints: body indices and joint points in each body's frame (start geometry)
     ja: np.ndarray  # (J,)
@@ -454,6 +455,7 @@ def build_model(
         n=n,
         mass=mass,
         inertia=inertia,
+        inv_mass=1.0 / np.stack([mass, mass, inertia], axis=1)[:, :, None],
         q0=np.column_stack([cg, np.zeros(len(cg))]),
         ja=ja,
         jb=jb,
