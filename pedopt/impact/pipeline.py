@@ -74,6 +74,12 @@ def strike_designs(
     dt: float = engine.DT_S,
 ) -> strike.Strike:
     """Strike the designs; a missing run stands in with the paper's Table 4 design."""
+    if speed is not None and not 0 < speed <= 30:
+        raise UserError(f"--speed {speed!r} m/s; expected 0 < speed <= 30")
+    if not 0 < duration <= 0.2:
+        raise UserError(f"--duration {duration * 1e3:g} ms; expected 0 < duration <= 200 ms")
+    ped = load_pedestrian(pedestrian)
+    veh = load_vehicle(vehicle)
     leg = limb_from_run(leg_run, "leg", design) if leg_run else strike.table4_limb("leg")
     thigh = (
         limb_from_run(thigh_run, "thigh", thigh_design)
@@ -82,12 +88,7 @@ def strike_designs(
     )
     n = max(leg.angle.shape[-1], thigh.angle.shape[-1])
     leg, thigh = _broadcast(leg, n), _broadcast(thigh, n)
-    veh = load_vehicle(vehicle)
-    if speed is not None and not 0 < speed <= 30:
-        raise UserError(f"--speed {speed!r} m/s; expected 0 < speed <= 30")
-    if not 0 < duration <= 0.2:
-        raise UserError(f"--duration {duration * 1e3:g} ms; expected 0 < duration <= 200 ms")
-    m, s = strike.prepare(load_pedestrian(pedestrian), thigh, leg, veh, speed=speed)
+    m, s = strike.prepare(ped, thigh, leg, veh, speed=speed)
     return strike.run(m, s, duration, dt=dt)
 
 

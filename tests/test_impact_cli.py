@@ -1,0 +1,101 @@
+"""``pedopt impact`` end to end on a short strike, and the export it reads."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pedopt.cli import COMMANDS, main
+from pedopt.export import _mirror, damping_table
+from pedopt.impact import strike
+from pedopt.impact.model import limb_from_exports
+from test_impact_engine import limb
+
+
+@pytest.fixture
+def fast_table4(monkeypatch):
+    """Table 4 without the bending simulations that find its damping rate limits."""
+    monkeypatch.setattr(strike, "table4_limb", lambda segment: limb(segment))
+
+
+def test_impact_is_a_command():
+    assert "impact" in dict(COMMANDS)
+
+
+def test_the_command_writes_every_file_with_the_papers_targets_beside(
+    tmp_path, fast_table4, capsys
+):
+    out = tmp_path / "strike"
+    assert main(["impact", "--duration", "16", "--out", str(out)]) == 0
+    for name in ("histories.csv", "events.csv", "targets.csv", "impact.png", "frames.png"):
+        assert (out / name).stat().st_size > 0, name
+    targets = pd.read_csv(out / "targets.csv")
+    assert targets["paper"].tolist() == [5.9, 14.4, 3.0, 107.0, 54.0, 82.0, 170.0]
+    hist = pd.read_csv(out / "histories.csv")
+    assert {"knee_valgus_deg", "knee_shear_mm", "leg_az_g_cfc180", "leg_vy_m_s"} <= set(hist)
+    assert hist["time_ms"].iloc[-1] == pytest.approx(16.0)
+    events = pd.read_csv(out / "events.csv")
+    assert list(events.columns) == [
+        "design",
+        "label",
+        "time_ms",
+        "place",
+        "criterion",
+        "value",
+        "unit",
+    ]
+    # what the terminal says is what events.csv holds
+    printed = capsys.readouterr().out
+    for _, e in events.iterrows():
+        assert f"{e['time_ms']:6.2f} ms  {e['place']}" in printed
+
+
+def test_a_bad_speed_is_one_line(tmp_path, fast_table4, capsys):
+    assert main(["impact", "--speed", "45", "--out", str(tmp_path / "x")]) == 2
+    assert "--speed 45" in capsys.readouterr().err
+
+
+def test_the_export_is_read_as_it_is_written():
+    t4 = limb("leg")
+    exports = []
+    for i in range(1):
+        restraints = {}
+        for k, r in enumerate(("prox", "mid", "distal")):
+            angle, moment = _mirror([0.0, *t4.angle[k, :, i]], [0.0, *t4.moment[k, :, i]])
+            rate, torque = damping_table(
+                float(t4.damping[k, i]), float(t4.rate_limit[k, i]), max_factor=20, n_points=12
+            )
+            restraints[r] = {
+                "loading": {"angle_rad": angle, "moment_Nm": moment},
+                "damping": {
+                    "coefficient_Nms": float(t4.damping[k, i]),
+                    "rate_limit_rad_s": float(t4.rate_limit[k, i]),
+                    "exponent": 0.06,
+                    "rate_rad_s": rate,
+                    "torque_Nm": torque,
+                },
+            }
+        exports.append(
+            {
+                "segment": "leg",
+                "design": {"eval": 7},
+                "restraints": restraints,
+                "skin": {
+                    "penetration_m": [0.0, *t4.skin_pen[:, i]],
+                    "stress_Pa": [0.0, *t4.skin_stress[:, i]],
+                },
+                "injury_thresholds": {
+                    "restraints": {
+                        r: {"moment_Nm": None if np.isnan(v) else float(v)}
+                        for r, v in zip(("prox", "mid", "distal"), t4.injury_Nm[:, i], strict=True)
+                    }
+                },
+                "provenance": {"run_dir": "runs/leg-x"},
+            }
+        )
+    back = limb_from_exports(exports)
+    for name in ("angle", "moment", "damping", "rate_limit", "skin_pen", "skin_stress"):
+        assert np.array_equal(getattr(back, name), getattr(t4, name)), name
+    assert np.array_equal(back.injury_Nm, t4.injury_Nm, equal_nan=True)
+    assert back.labels == ("7",)
