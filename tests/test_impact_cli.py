@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from test_impact_engine import limb
 
 from pedopt.cli import COMMANDS, main
 from pedopt.export import _mirror, damping_table
 from pedopt.impact import strike
 from pedopt.impact.model import limb_from_exports
-from test_impact_engine import limb
 
 
 @pytest.fixture
