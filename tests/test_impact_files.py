@@ -102,3 +102,8 @@ def test_a_broken_pedestrian_file_names_its_rule_in_one_line(tmp_path, old, new,
         load_pedestrian(path)
     text = str(err.value)
     assert message in text and "\n" not in text and str(path) in text
+
+
+def test_the_ridge_switch_can_be_overridden_by_the_caller():
+    assert load_vehicle(sharp_lower_ridge=True).bands[0].name == "sharp lower ridge"
+    assert load_vehicle(sharp_lower_ridge=False).bands[0].name == "lower stiffener"

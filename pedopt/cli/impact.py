@@ -23,6 +23,11 @@ def register(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--thigh-design", default="selected", help="the thigh run's design")
     p.add_argument("--vehicle", help="vehicle file (default configs/vehicles/sedan.toml)")
+    p.add_argument(
+        "--sharp-lower-ridge",
+        action="store_true",
+        help="use the vehicle file's [[ridge]] band in place of the band it replaces",
+    )
     p.add_argument("--pedestrian", help="pedestrian file (default configs/impact/pedestrian.toml)")
     p.add_argument("--speed", type=positive_float, help="m/s (default the vehicle file's, 11.1)")
     p.add_argument(
@@ -47,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         design=args.design,
         thigh_design=args.thigh_design,
         vehicle=args.vehicle,
+        sharp_lower_ridge=True if args.sharp_lower_ridge else None,
         pedestrian=args.pedestrian,
         speed=args.speed,
         duration=args.duration * 1e-3,
@@ -61,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     for line in outputs.summary(st):
         print(line)
     targets = outputs.targets_frame(st)
-    print("targets (pedopt | paper; not tuned):")
+    targets = targets[targets["design"] == 0]
+    print(f"targets of design {st.model.labels[0]} (pedopt | paper; not tuned):")
     for _, r in targets.iterrows():
         print(f"  {r['quantity']:<40} {r['pedopt']:8.2f} | {r['paper']:6.1f} {r['unit']}")
     for path in files.values():

@@ -306,8 +306,13 @@ def _band(b: Any, path: Path, where: str) -> Band:
     return Band(b["name"], (lo, hi), offset, load.x, load.y / MM, unload.y / MM)
 
 
-def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Read a vehicle file (default ``configs/vehicles/sedan.toml``)."""
+def load_vehicle(
+    path: str | Path | None = None, *, sharp_lower_ridge: bool | None = None
+) -> Vehicle:
+    """Read a vehicle file (default ``configs/vehicles/sedan.toml``).
+
+    ``sharp_lower_ridge`` overrides the file's switch of the same name (None: the file's).
+    """
     path = Path(path) if path is not None else default_vehicle_path()
     raw = load_toml(path)
     check_fields(raw, path, "", ["name", "speed_m_s", "bands"], ["sharp_lower_ridge", "ridge"])
@@ -323,6 +328,8 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     ridge = raw.get("sharp_lower_ridge", False)
     if not isinstance(ridge, bool):
         raise ModelFileError(path, "sharp_lower_ridge", "expected true or false")
+    if sharp_lower_ridge is not None:
+        ridge = sharp_lower_ridge
     if ridge:
         ridges = raw.get("ridge")
         if not isinstance(ridges, list) or len(ridges) != 1:

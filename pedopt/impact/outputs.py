@@ -40,7 +40,7 @@ def histories_frame(st: Strike) -> pd.DataFrame:
     rows: dict[str, np.ndarray] = {}
     n_s, n = st.time.size, m.n
     rows["design"] = np.tile(np.arange(n), n_s)
-    rows["time_ms"] = np.repeat(st.time * 1e3, n)
+    rows["time_ms"] = np.repeat(np.round(st.time * 1e3, 6), n)
     for j, name in enumerate(JOINT_NAMES):
         rows[f"{name}_angle_deg"] = np.degrees(h["phi"][:, j]).ravel()
     rows["knee_valgus_deg"] = np.degrees(injuries.valgus(h["phi"][:, KNEE])).ravel()
@@ -66,8 +66,12 @@ def _peak_after(signal: np.ndarray, time: np.ndarray, after: float) -> tuple[flo
     return float(signal[keep][k]), float(time[keep][k])
 
 
-def targets_frame(st: Strike, design: int = 0) -> pd.DataFrame:
-    """pedopt's values beside the paper's (not tuned: assumptions are not fitted to them)."""
+def targets_frame(st: Strike) -> pd.DataFrame:
+    """pedopt's values beside the paper's, per design (assumptions are not fitted to them)."""
+    return pd.concat([_targets(st, i) for i in range(st.model.n)], ignore_index=True)
+
+
+def _targets(st: Strike, design: int) -> pd.DataFrame:
     m, f, t = st.model, st.final, st.time
     sens = sensor_kinematics(st)
     valgus = injuries.valgus(st.histories["phi"][:, KNEE, design])
@@ -104,6 +108,8 @@ def targets_frame(st: Strike, design: int = 0) -> pd.DataFrame:
     for name, (paper, unit, source) in PAPER_TARGETS.items():
         rows.append(
             {
+                "design": design,
+                "label": st.model.labels[design] if st.model.labels else str(design),
                 "quantity": name,
                 "pedopt": float(values[name]),
                 "paper": paper,
@@ -117,6 +123,8 @@ def targets_frame(st: Strike, design: int = 0) -> pd.DataFrame:
 
 def events_frame(st: Strike) -> pd.DataFrame:
     rows = injuries.events(st.model, st.final)
+    for r in rows:
+        r["time_ms"] = round(r["time_ms"], 6)
     cols = ["design", "label", "time_ms", "place", "criterion", "value", "unit"]
     return pd.DataFrame(rows, columns=cols)
 
@@ -222,6 +230,16 @@ def summary(st: Strike, design: int = 0) -> list[str]:
                 f"({r['value']:.1f} {r['unit']})"
             )
     lines.append(f"  first knee criterion: {injuries.first_knee_criterion(st.final, design)}")
+    n = st.model.n
+    if n > 1:
+        for j, name in enumerate(JOINT_NAMES):
+            t = st.final.t_fracture[j] * 1e3
+            hit = np.isfinite(t)
+            if hit.any():
+                lines.append(
+                    f"  {name} fractured in {hit.sum()} of {n} designs, at {np.nanmin(t):.2f} "
+                    f"to {np.nanmax(t):.2f} ms"
+                )
     return lines
 
 

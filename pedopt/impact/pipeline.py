@@ -68,6 +68,7 @@ def strike_designs(
     design: str = "selected",
     thigh_design: str = "selected",
     vehicle: str | None = None,
+    sharp_lower_ridge: bool | None = None,
     pedestrian: str | None = None,
     speed: float | None = None,
     duration: float = DEFAULT_DURATION_S,
@@ -79,7 +80,7 @@ def strike_designs(
     if not 0 < duration <= 0.2:
         raise UserError(f"--duration {duration * 1e3:g} ms; expected 0 < duration <= 200 ms")
     ped = load_pedestrian(pedestrian)
-    veh = load_vehicle(vehicle)
+    veh = load_vehicle(vehicle, sharp_lower_ridge=sharp_lower_ridge)
     leg = limb_from_run(leg_run, "leg", design) if leg_run else strike.table4_limb("leg")
     thigh = (
         limb_from_run(thigh_run, "thigh", thigh_design)
