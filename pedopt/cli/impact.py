@@ -35,6 +35,7 @@ def register(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", default="impact", help="output folder (default ./impact)")
     p.add_argument("--no-plots", action="store_true", help="write the tables only")
+    p.add_argument("--animate", action="store_true", help="also write impact.gif")
     p.set_defaults(func=run)
 
 
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         duration=args.duration * 1e-3,
     )
     elapsed = time.perf_counter() - start
-    files = pipeline.write(st, args.out, plots=not args.no_plots)
+    files = pipeline.write(st, args.out, plots=not args.no_plots, animate=args.animate)
     print(
         f"struck {st.model.n} design(s) at {st.model.speed:g} m/s for {args.duration:g} ms "
         f"(dt {st.dt:g} s) in {elapsed:.1f} s; planar frontal model: no contralateral leg, "

@@ -198,7 +198,7 @@ def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
     ps, vs, ls = _points(q, v, cs, foot, m.sole)
     normal = support_normal_force(ps[1], vs[1], m.ground_k, m.ground_c * o.damping, False)
     if o.anchor:
-        tangent = -m.ground_k * (ps[0] - s_anchor(m, foot)[:, None])
+        tangent = -m.ground_k * (ps[0] - sole_rest_y(m, foot)[:, None])
     else:
         tangent = friction_force(vs[0], normal, m.mu * o.friction, m.v_reg)
     gen[-1, 0] += tangent.sum(0)
@@ -220,7 +220,7 @@ def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
     return Forces(gen, phi, m_el, m_d, shear, axial, pen, force, shift, normal)
 
 
-def s_anchor(m: ImpactModel, foot: np.ndarray) -> np.ndarray:
+def sole_rest_y(m: ImpactModel, foot: np.ndarray) -> np.ndarray:
     """The sole points' Y in the start geometry (where the static solve ties them)."""
     lever = m.sole
     return m.q0[foot, 0] + lever[:, 0]

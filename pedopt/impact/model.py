@@ -369,7 +369,8 @@ def build_model(
         jpos[:-1] = ankle + rotate((jpos[:-1] - ankle).T, tilt).T
     ra = jpos - cg[ja]
     rb = jpos - cg[jb]
-    # slider axis of body A at each joint: from A's proximal joint (or CG) to the joint
+    # slider axis of body A at each joint: from A's proximal joint to the joint; the lump
+    # (A of the hip) has its CG at the hip, so its axis is taken vertical
     axis = []
     for j in range(9):
         start = jpos[j - 1] if j > 0 else cg[0] - np.array([0.0, 0.1])

@@ -169,43 +169,84 @@ def plot_impact(st: Strike, design: int = 0) -> Figure:
     return fig
 
 
+def _draw_frame(ax: Any, st: Strike, k: int, design: int, xlim: tuple[float, float]) -> None:
+    """The stick figure and the vehicle bands at sample k, seen from behind (+Y right)."""
+    m = st.model
+    q = st.histories["q"][k, :, :, design]
+    c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
+    pts = [
+        q[m.ja[j], :2]
+        + np.array(
+            [
+                c[m.ja[j]] * m.ra[j, 0] - s[m.ja[j]] * m.ra[j, 1],
+                s[m.ja[j]] * m.ra[j, 0] + c[m.ja[j]] * m.ra[j, 1],
+            ]
+        )
+        for j in range(m.ja.size)
+    ]
+    pts = np.array([*pts, q[-1, :2]])  # hip ... ankle, then the foot's CG
+    ax.plot(pts[:, 0] * 1e3, -pts[:, 1] * 1e3, "-o", color="C0", ms=3)
+    for b in range(m.band_lo.size):
+        y = (m.y_front0 + m.band_offset[b] - m.speed * st.time[k]) * 1e3
+        ax.fill_betweenx(
+            [m.band_lo[b] * 1e3, m.band_hi[b] * 1e3], y, y + 400, color="0.6", alpha=0.6
+        )
+    ax.axhline(0, color="k", lw=0.8)
+    broken = [
+        JOINT_NAMES[j] for j in range(m.ja.size) if st.final.t_fracture[j, design] <= st.time[k]
+    ]
+    ax.set_title(
+        f"{st.time[k] * 1e3:.0f} ms" + ("\n" + ", ".join(broken) if broken else ""), fontsize=8
+    )
+    ax.set_xlim(*xlim)
+    ax.set_ylim(-20, 1000)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Y (mm)")
+
+
+def _xlim(st: Strike, design: int) -> tuple[float, float]:
+    y = st.histories["q"][:, :, 0, design] * 1e3
+    return float(y.min() - 120.0), float(max(y.max() + 250.0, y.min() + 400.0))
+
+
 def plot_frames(st: Strike, design: int = 0) -> Figure:
     """Posterior-view stick figure and vehicle profile at the paper's Figure 8 times."""
-    m = st.model
     times = [tm for tm in FRAME_TIMES_MS if tm * 1e-3 <= st.time[-1] + 1e-9]
-    fig = Figure(figsize=(2.0 * len(times), 4.5), layout="constrained")
+    fig = Figure(figsize=(2.2 * len(times), 4.8), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(times), sharey=True))
+    xlim = _xlim(st, design)
     for ax, tm in zip(axes, times, strict=True):
-        k = int(np.argmin(np.abs(st.time - tm * 1e-3)))
-        q = st.histories["q"][k, :, :, design]
-        c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
-        pts = []
-        for j in range(m.ja.size):
-            a = m.ja[j]
-            r = m.ra[j]
-            pts.append(q[a, :2] + np.array([c[a] * r[0] - s[a] * r[1], s[a] * r[0] + c[a] * r[1]]))
-        foot = q[-1, :2]
-        pts = np.array(pts + [foot])
-        # posterior view: the viewer looks along +X, so +Y (right) is to the right
-        ax.plot(pts[:, 0] * 1e3, -pts[:, 1] * 1e3, "-o", color="C0", ms=3)
-        for b in range(m.band_lo.size):
-            y = (m.y_front0 + m.band_offset[b] - m.speed * st.time[k]) * 1e3
-            ax.fill_betweenx(
-                [m.band_lo[b] * 1e3, m.band_hi[b] * 1e3], y, y + 150, color="0.6", alpha=0.6
-            )
-        ax.axhline(0, color="k", lw=0.8)
-        broken = [
-            JOINT_NAMES[j] for j in range(m.ja.size) if st.final.t_fracture[j, design] <= st.time[k]
-        ]
-        ax.set_title(f"{tm} ms" + ("\n" + ", ".join(broken) if broken else ""), fontsize=8)
-        ax.set_xlim(-250, 250)
-        ax.set_aspect("equal")
-        ax.set_xlabel("Y (mm)")
+        _draw_frame(ax, st, int(np.argmin(np.abs(st.time - tm * 1e-3))), design, xlim)
     axes[0].set_ylabel("height above ground (mm)")
+    fig.suptitle("posterior view (+Y right, the vehicle from the right); planar model", fontsize=9)
     return fig
 
 
-def write_outputs(st: Strike, out: Path, *, plots: bool = True) -> dict[str, Path]:
+def write_animation(st: Strike, path: Path, design: int = 0, every_ms: float = 0.5) -> Path:
+    """An animated GIF of the posterior view, one frame per ``every_ms``."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig = Figure(figsize=(4, 5), layout="constrained")
+    ax = fig.subplots()
+    xlim = _xlim(st, design)
+    samples = np.unique(np.searchsorted(st.time, np.arange(0, st.time[-1] + 1e-9, every_ms * 1e-3)))
+    samples = samples[samples < st.time.size]
+
+    def draw(k: int) -> list:
+        ax.clear()
+        _draw_frame(ax, st, int(k), design, xlim)
+        return []
+
+    anim = FuncAnimation(fig, draw, frames=samples, blit=False)
+    tmp = path.with_suffix(".tmp.gif")
+    anim.save(tmp, writer=PillowWriter(fps=20))
+    tmp.replace(path)
+    return path
+
+
+def write_outputs(
+    st: Strike, out: Path, *, plots: bool = True, animate: bool = False
+) -> dict[str, Path]:
     """Write every file of a strike into ``out``; return them by name."""
     out.mkdir(parents=True, exist_ok=True)
     files = {
@@ -217,6 +258,8 @@ def write_outputs(st: Strike, out: Path, *, plots: bool = True) -> dict[str, Pat
     if plots:
         files["impact"] = atomic_savefig(out / "impact.png", plot_impact(st))
         files["frames"] = atomic_savefig(out / "frames.png", plot_frames(st))
+    if animate:
+        files["animation"] = write_animation(st, out / "impact.gif")
     return files
 
 
@@ -230,6 +273,11 @@ def summary(st: Strike, design: int = 0) -> list[str]:
                 f"({r['value']:.1f} {r['unit']})"
             )
     lines.append(f"  first knee criterion: {injuries.first_knee_criterion(st.final, design)}")
+    ankle = np.degrees(st.histories["phi"][:, -1, design])
+    lines.append(
+        f"  ankle: peak angles {ankle.max():+.1f} and {ankle.min():+.1f} deg "
+        "(no risk function given: no ankle injury)"
+    )
     n = st.model.n
     if n > 1:
         for j, name in enumerate(JOINT_NAMES):
@@ -243,4 +291,11 @@ def summary(st: Strike, design: int = 0) -> list[str]:
     return lines
 
 
-__all__: list[Any] = ["write_outputs", "targets_frame", "histories_frame", "summary"]
+__all__ = [
+    "histories_frame",
+    "plot_frames",
+    "plot_impact",
+    "summary",
+    "targets_frame",
+    "write_outputs",
+]

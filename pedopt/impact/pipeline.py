@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -56,8 +57,6 @@ def _broadcast(limb: LimbDesigns, n: int) -> LimbDesigns:
         "injury_Nm",
     ):
         fields[name] = np.repeat(getattr(limb, name), n, axis=-1)
-    from dataclasses import replace
-
     return replace(limb, labels=limb.labels * n, **fields)
 
 
@@ -93,5 +92,8 @@ def strike_designs(
     return strike.run(m, s, duration, dt=dt)
 
 
-def write(st: strike.Strike, out: str | os.PathLike, *, plots: bool = True) -> dict[str, Path]:
-    return outputs.write_outputs(st, Path(out), plots=plots)
+def write(
+    st: strike.Strike, out: str | os.PathLike, *, plots: bool = True, animate: bool = False
+) -> dict[str, Path]:
+    """Every output file of a strike in the folder ``out``."""
+    return outputs.write_outputs(st, Path(out), plots=plots, animate=animate)

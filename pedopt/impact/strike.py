@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
-from typing import Any
 
 import numpy as np
 
@@ -18,12 +17,10 @@ from pedopt.errors import UserError
 from pedopt.impact import engine
 from pedopt.impact.files import Pedestrian, Vehicle
 from pedopt.impact.model import (
-    BODY_NAMES,
     ImpactModel,
     LimbDesigns,
     build_model,
     limb_from_chars,
-    limb_from_exports,
     repeat_designs,
 )
 from pedopt.model.segment import load_segment
@@ -62,10 +59,6 @@ def table4_limb(segment: str) -> LimbDesigns:
         ("table4",),
         f"{segment}: the paper's Table 4 design and injury values",
     )
-
-
-def designs_from_exports(exports: list[dict[str, Any]]) -> LimbDesigns:
-    return limb_from_exports(exports)
 
 
 def standing(m: ImpactModel, *, max_iter: int = 60) -> np.ndarray:
@@ -207,4 +200,4 @@ def sensor_kinematics(st: Strike) -> dict[str, np.ndarray]:
     return out
 
 
-__all__ = ["BODY_NAMES", "Strike", "prepare", "run", "standing", "table4_limb", "touch"]
+__all__ = ["Strike", "prepare", "run", "sensor_kinematics", "standing", "table4_limb", "touch"]
