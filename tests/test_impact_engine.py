@@ -193,3 +193,44 @@ def test_every_design_of_a_batch_strikes_as_it_would_alone(struck):
     b = strike.run(m2, s2, 0.01, every=1e-3)
     assert np.allclose(b.histories["q"][..., 0], a.histories["q"][..., 0], atol=1e-12)
     assert not np.allclose(b.histories["q"][..., 1], a.histories["q"][..., 0], atol=1e-6)
+
+
+def test_the_intact_knee_shears_on_its_own_curve_and_holds_axially(struck):
+    m, s = struck
+    m = replace(m, ground_k=0.0, ground_c=0.0)  # the foot moves with the leg: no ground
+    o = engine.Options(vehicle=False, gravity=False, damping=False)
+    ped = load_pedestrian()
+    phi = s.q[KNEE, 2, 0]  # the thigh's distal section T4 is the knee's body A
+    a = m.axis[KNEE]
+    axis = np.array(
+        [np.cos(phi) * a[0] - np.sin(phi) * a[1], np.sin(phi) * a[0] + np.cos(phi) * a[1]]
+    )
+    normal = np.array([-axis[1], axis[0]])
+    for direction, stiff in ((normal, False), (axis, True)):
+        q = s.q.copy()
+        q[KNEE + 1 :, :2, 0] += 5e-3 * direction  # the leg and foot moved 5 mm
+        f = engine.evaluate(m, replace(s, q=q), o)
+        pull = -f.gen[KNEE + 1 :, :2, 0].sum(0) @ direction  # the knee's pull back
+        if stiff:  # axially the knee is a stiff pin
+            assert pull == pytest.approx(m.pin_k * f.axial[KNEE, 0], rel=1e-3)
+        else:  # in shear it follows the Ramet-shaped curve: 500 N at 5 mm
+            x = [0.0, *ped.knee_shear.x]
+            y = [0.0, *ped.knee_shear.y]
+            assert pull == pytest.approx(np.interp(f.shear[KNEE, 0], x, y), rel=1e-3)
+            # standing already shears the knee a little (its axis leans 8 deg under weight)
+            rest = engine.evaluate(m, s, o).shear[KNEE, 0]
+            assert f.shear[KNEE, 0] - rest == pytest.approx(5e-3, rel=1e-6)
+
+
+def test_restraint_damping_follows_the_full_scale_rate_limited_law(struck):
+    m, s = struck
+    o = engine.Options(vehicle=False, gravity=False)
+    j = LEG_JOINTS[0]
+    v = s.v.copy()
+    limit = m.r_limit[j, 0]
+    v[j + 1, 2] += 10.0 * limit  # the distal body turning at ten times the rate limit
+    f = engine.evaluate(m, replace(s, v=v), o)
+    c = m.r_c[j, 0]
+    # linear up to the limit, then c * limit * (rate / limit) ** 0.06: far below linear
+    assert abs(f.m_d[j, 0]) == pytest.approx(c * limit * 10.0**0.06, rel=1e-9)
+    assert abs(f.m_d[j, 0]) < 0.2 * c * 10.0 * limit
