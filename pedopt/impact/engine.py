@@ -11,6 +11,7 @@ q += dt v.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -148,16 +149,15 @@ def contact_force(
     return force, np.where(loading, new_shift, shift)
 
 
-def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
-    """All forces at state s (the one place the laws are applied)."""
-    q, v = s.q, s.v
-    n = q.shape[-1]
-    gen = np.zeros_like(q)
-    if o.gravity:
-        gen[:, 1] += (m.mass * m.gravity)[:, None]
+def joint_forces(
+    m: Any, q: np.ndarray, v: np.ndarray, cs: tuple, broken: np.ndarray, o: Options, gen: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """Pins (the knee's a shear slider) and restraints of every joint, added to gen.
 
-    # joints: penalty pin in A's frame, with the knee's shear slider; restraints
-    cs = (np.cos(q[:, 2]), np.sin(q[:, 2]))
+    ``m`` needs only the joint fields of :class:`ImpactModel` (the rig check passes a
+    chain without a knee: ``slider`` < 0). Returns phi, elastic and damping moments,
+    shear and axial displacements, each (J, N).
+    """
     pa, va, la = _points(q, v, cs, m.ja, m.ra)
     pb, vb, lb = _points(q, v, cs, m.jb, m.rb)
     d = (pb[0] - pa[0], pb[1] - pa[1])
@@ -169,13 +169,15 @@ def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
     shear, axial = d[0] * nr[0] + d[1] * nr[1], d[0] * ax[0] + d[1] * ax[1]
     shear_rate = dd[0] * nr[0] + dd[1] * nr[1]
     axial_rate = dd[0] * ax[0] + dd[1] * ax[1]
-    b = s.broken
+    b = broken
     k = np.where(b, m.res_k, m.pin_k)
     c = np.where(b, m.res_c, m.pin_c) * o.damping
     fs = k * shear + c * shear_rate
     fa = k * axial + c * axial_rate
-    knee_shear = pwl_odd(shear[KNEE], m.shear_x, m.shear_y, m.shear_x.size)
-    fs[KNEE] = np.where(b[KNEE], fs[KNEE], knee_shear + m.shear_c * o.damping * shear_rate[KNEE])
+    if m.slider >= 0:
+        j = m.slider
+        slide = pwl_odd(shear[j], m.shear_x, m.shear_y, m.shear_x.size)
+        fs[j] = np.where(b[j], fs[j], slide + m.shear_c * o.damping * shear_rate[j])
     f_on_a = (fs * nr[0] + fa * ax[0], fs * nr[1] + fa * ax[1])
     _apply(gen, m.inc_a - m.inc_b, f_on_a, (0.0, 0.0))
     # torques: levers on A and B, and d x F on A as the law lives in A's frame (zero for
@@ -192,6 +194,19 @@ def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
     )
     torque = m_el + m_d
     gen[:, 2] += m.inc_a @ torque - m.inc_b @ torque
+    return phi, m_el, m_d, shear, axial
+
+
+def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
+    """All forces at state s (the one place the laws are applied)."""
+    q, v = s.q, s.v
+    n = q.shape[-1]
+    gen = np.zeros_like(q)
+    if o.gravity:
+        gen[:, 1] += (m.mass * m.gravity)[:, None]
+
+    cs = (np.cos(q[:, 2]), np.sin(q[:, 2]))
+    phi, m_el, m_d, shear, axial = joint_forces(m, q, v, cs, s.broken, o, gen)
 
     # ground under the sole: unilateral penalty and regularised Coulomb friction
     foot = np.full(m.sole.shape[0], m.n_bodies - 1)

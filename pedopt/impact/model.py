@@ -161,7 +161,8 @@ class ImpactModel:
     r_limit: np.ndarray
     exponent: float
     injury_Nm: np.ndarray  # (J, N), NaN: none
-    # knee shear slider (K,) tables, shared by all designs
+    # knee shear slider (K,) tables, shared by all designs; slider: its joint (-1: none)
+    slider: int
     shear_x: np.ndarray
     shear_y: np.ndarray
     shear_c: float
@@ -476,6 +477,7 @@ def build_model(
         r_limit=r_limit,
         exponent=thigh_d.exponent,
         injury_Nm=injury,
+        slider=KNEE,
         shear_x=ped.knee_shear.x,
         shear_y=ped.knee_shear.y,
         shear_c=ped.knee_shear_damping_Ns_m,

@@ -8,6 +8,7 @@ export computes them for a calibrated design.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
 
@@ -61,38 +62,52 @@ def table4_limb(segment: str) -> LimbDesigns:
     )
 
 
-def standing(m: ImpactModel, *, max_iter: int = 60) -> np.ndarray:
-    """The static standing equilibrium (B, 3, N) under gravity, by Newton's method.
+def solve_rest(
+    residual: Callable[[np.ndarray, bool], np.ndarray], q: np.ndarray, what: str, max_iter: int = 60
+) -> np.ndarray:
+    """Positions (B, 3, N) where every generalised force vanishes, by Newton's method.
 
-    The Jacobian comes from central differences, evaluated for all designs and all
-    coordinates in one batch. The soles are tied horizontally for the solve (friction
-    holds nothing at rest); at the solution the tie carries no net force.
+    ``residual(q, wide)`` gives the generalised forces at q; with ``wide`` q holds each
+    design 2 x 3B times over (the central differences of the Jacobian, all in one batch).
     """
-    o = engine.Options(vehicle=False, anchor=True, injuries=False)
-    n, nb = m.n, m.n_bodies
+    nb, _, n = q.shape
     ndof = 3 * nb
-    q = np.repeat(m.q0[:, :, None], n, axis=2)
     scale = np.tile([1.0, 1.0, 0.1], nb)  # m, m, rad: similar force changes per step
     h = 1e-7
-    big = repeat_designs(m, 2 * ndof)
     for _ in range(max_iter):
-        s = engine.start_state(m, q)
-        g = engine.evaluate(m, s, o).gen.reshape(ndof, n)
+        g = residual(q, False).reshape(ndof, n)
         if np.max(np.abs(g)) < STATIC_TOL_N:
             return q
         qq = np.repeat(q.reshape(ndof, n), 2 * ndof, axis=1).reshape(ndof, n, 2 * ndof)
         for k in range(ndof):
             qq[k, :, 2 * k] += h * scale[k]
             qq[k, :, 2 * k + 1] -= h * scale[k]
-        gb = engine.evaluate(big, engine.start_state(big, qq.reshape(nb, 3, -1)), o).gen
-        gb = gb.reshape(ndof, n, 2 * ndof)
+        gb = residual(qq.reshape(nb, 3, -1), True).reshape(ndof, n, 2 * ndof)
         jac = (gb[:, :, 0::2] - gb[:, :, 1::2]) / (2 * h * scale[None, None, :])  # (dof, N, dof)
         step = np.linalg.solve(np.moveaxis(jac, 1, 0), -g.T[:, :, None])[:, :, 0]  # (N, dof)
         q = q + step.T.reshape(nb, 3, n)
-    worst = float(np.max(np.abs(g)))
     raise UserError(
-        f"no standing equilibrium after {max_iter} Newton steps (largest residual force "
-        f"{worst:.3g} N); check the pedestrian file's stance and restraint tables"
+        f"no {what} after {max_iter} Newton steps (largest residual force "
+        f"{float(np.max(np.abs(g))):.3g} N)"
+    )
+
+
+def standing(m: ImpactModel) -> np.ndarray:
+    """The static standing equilibrium (B, 3, N) under gravity.
+
+    The soles are tied horizontally for the solve (friction holds nothing at rest); at
+    the solution the tie carries no net force.
+    """
+    o = engine.Options(vehicle=False, anchor=True, injuries=False)
+    big = repeat_designs(m, 6 * m.n_bodies)
+
+    def residual(q: np.ndarray, wide: bool) -> np.ndarray:
+        model = big if wide else m
+        return engine.evaluate(model, engine.start_state(model, q), o).gen
+
+    q0 = np.repeat(m.q0[:, :, None], m.n, axis=2)
+    return solve_rest(
+        residual, q0, "standing equilibrium: check the pedestrian file's stance and tables"
     )
 
 
