@@ -4,8 +4,9 @@ The leg and thigh of the impact model (maximal coordinates, penalty pins, the sa
 laws) are placed on the shipped rig and struck by its ram; ``pedopt simulate`` runs the
 same design (the paper's Table 4) on the same rig. The penalty pins are the one modelling
 difference: at the impact model's 2e7 N/m they add a little compliance (ram force RMS
-difference 2.5 % of the peak on the leg, 3.9 % on the thigh, measured); at 1e8 N/m (and
-dt 5e-6 s, which the stiffer pins need) the two engines agree within the tolerances below.
+difference 1.4 % of the peak on the leg, 3.9 % on the thigh, measured); at 1e8 N/m (and
+dt 5e-6 s, which the stiffer pins need) the RMS difference is 0.3 % and 0.9 % (measured),
+inside the tolerances below.
 """
 
 from __future__ import annotations
