@@ -63,6 +63,7 @@ class LimbDesigns:
     injury_Nm: np.ndarray  # (J, N)
     labels: tuple[str, ...]  # one per design (eval id, or "table4")
     source: str
+    model_file: str | None = None  # the model file the calibration used (None: shipped)
 
 
 def limb_from_exports(exports: list[dict[str, Any]]) -> LimbDesigns:
@@ -104,6 +105,7 @@ def limb_from_exports(exports: list[dict[str, Any]]) -> LimbDesigns:
         np.asarray(inj, dtype=float).T,
         tuple(str(e["design"]["eval"]) for e in exports),
         f"{segment} calibration export ({exports[0]['provenance']['run_dir']})",
+        exports[0]["provenance"].get("model_config") or None,
     )
 
 

@@ -88,7 +88,10 @@ def strike_designs(
     )
     n = max(leg.angle.shape[-1], thigh.angle.shape[-1])
     leg, thigh = _broadcast(leg, n), _broadcast(thigh, n)
-    m, s = strike.prepare(ped, thigh, leg, veh, speed=speed)
+    # the sections, joints and skin surface come from the model file each calibration used
+    m, s = strike.prepare(
+        ped, thigh, leg, veh, speed=speed, thigh_file=thigh.model_file, leg_file=leg.model_file
+    )
     return strike.run(m, s, duration, dt=dt)
 
 
