@@ -29,11 +29,12 @@ from pedopt.sim.forces import (
     support_normal_force,
 )
 
-DT_S = 4e-5
+DT_S = 2e-5
 """Time step. The stiffest mode (a 2e7 N/m pin between the 0.37 kg L4 and the foot) has
-omega dt ~ 0.6 at 4e-5 s, inside semi-implicit Euler's stability limit of 2. On the
-Table 4 strike the injury times at 4e-5, 2e-5, 1e-5 and 5e-6 s agree within 0.05 ms,
-and a test checks convergence as dt halves; 4e-5 s keeps one 35 ms strike near 1 s."""
+omega dt ~ 0.3 at 2e-5 s, inside semi-implicit Euler's stability limit of 2. On the Table
+4 strikes (the sedan, with and without its sharp lower ridge) 2e-5 and 1e-5 s give the
+same fractures within 0.04 ms; 4e-5 s does not with the ridge (a fracture cascade of the
+leg changes), so 2e-5 s is the largest step that converged. A test checks convergence."""
 
 
 @dataclass(frozen=True)
@@ -170,8 +171,9 @@ def joint_forces(
     shear_rate = dd[0] * nr[0] + dd[1] * nr[1]
     axial_rate = dd[0] * ax[0] + dd[1] * ax[1]
     b = broken
-    k = np.where(b, m.res_k, m.pin_k)
-    c = np.where(b, m.res_c, m.pin_c) * o.damping
+    any_broken = b.any()
+    k = np.where(b, m.res_k, m.pin_k) if any_broken else m.pin_k
+    c = (np.where(b, m.res_c, m.pin_c) if any_broken else m.pin_c) * o.damping
     fs = k * shear + c * shear_rate
     fa = k * axial + c * axial_rate
     if m.slider >= 0:
@@ -187,11 +189,11 @@ def joint_forces(
     phi = q[m.jb, 2] - q[m.ja, 2]
     rate = v[m.jb, 2] - v[m.ja, 2]
     kk = m.r_x.shape[0]
-    m_el = np.where(b, m.res_bend_k * phi, pwl_odd_with_slopes(phi, m.r_x, m.r_slope, kk))
-    m_d = (
-        np.where(b, m.res_bend_c * rate, damping_torque(rate, m.r_c, m.r_limit, m.exponent))
-        * o.damping
-    )
+    m_el = pwl_odd_with_slopes(phi, m.r_x, m.r_slope, kk)
+    m_d = damping_torque(rate, m.r_c, m.r_limit, m.exponent) * o.damping
+    if any_broken:  # a fractured joint keeps only the residual soft-tissue restraint
+        m_el = np.where(b, m.res_bend_k * phi, m_el)
+        m_d = np.where(b, m.res_bend_c * rate * o.damping, m_d)
     torque = m_el + m_d
     gen[:, 2] += m.inc_a @ torque - m.inc_b @ torque
     return phi, m_el, m_d, shear, axial

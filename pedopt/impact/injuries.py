@@ -57,20 +57,21 @@ def update(
     """Fractures and first knee crossings at time t from the forces f of that instant."""
     moment = f.m_el + f.m_d
     hit = restraint_fractures(moment, m.injury_Nm) & ~broken
-    value = np.abs(moment)
     theta, delta = valgus(f.phi[KNEE]), f.shear[KNEE]
     crossed = np.stack(
         knee_criteria(theta, delta, m.theta_c, m.delta_c, m.line_theta, m.line_delta)
     )
     intact = ~broken[KNEE]
     first = crossed & np.isnan(t_knee) & intact
-    values = np.stack(
-        [np.abs(theta), np.abs(delta), np.abs(theta) / m.line_theta + np.abs(delta) / m.line_delta]
-    )
-    t_knee = np.where(first, t, t_knee)
-    x_knee = np.where(first, values, x_knee)
     knee = crossed[0] | crossed[1] if m.knee_fracture_on == "separate" else crossed[2]
     hit[KNEE] = knee & intact
+    if not (hit.any() or first.any()):  # the usual step: nothing new (saves the updates)
+        return broken, t_frac, x_frac, t_knee, x_knee
+    a, d = np.abs(theta), np.abs(delta)
+    values = np.stack([a, d, a / m.line_theta + d / m.line_delta])
+    t_knee = np.where(first, t, t_knee)
+    x_knee = np.where(first, values, x_knee)
+    value = np.abs(moment)
     value[KNEE] = 0.0  # the knee's values are those of its criteria (x_knee)
     t_frac = np.where(hit, t, t_frac)
     x_frac = np.where(hit, value, x_frac)
