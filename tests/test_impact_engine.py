@@ -124,13 +124,28 @@ def test_a_free_limb_takes_the_impulse_the_band_delivers(struck):
 def test_results_converge_as_the_time_step_halves(struck):
     m, s = struck
     valgus = {}
-    for dt in (8e-5, 4e-5, 2e-5):
-        st = strike.run(m, s, 0.012, dt=dt, every=8e-4)
+    dts = (4 * engine.DT_S, 2 * engine.DT_S, engine.DT_S, engine.DT_S / 2)
+    for dt in dts:
+        st = strike.run(m, s, 0.012, dt=dt, every=8 * engine.DT_S)
         valgus[dt] = -st.histories["phi"][:, KNEE, 0]
-    e1 = np.max(np.abs(valgus[8e-5] - valgus[4e-5]))
-    e2 = np.max(np.abs(valgus[4e-5] - valgus[2e-5]))
-    assert np.degrees(valgus[2e-5]).max() > 2.0  # the knee really bends in 12 ms
-    assert e2 < e1 and np.degrees(e2) < 0.05
+    errors = [np.max(np.abs(valgus[a] - valgus[b])) for a, b in zip(dts, dts[1:], strict=False)]
+    assert np.degrees(valgus[engine.DT_S]).max() > 2.0  # the knee really bends in 12 ms
+    assert errors[0] > errors[1] > errors[2] and np.degrees(errors[2]) < 0.01
+
+
+def test_the_fractures_converge_as_the_time_step_halves():
+    """The sharp lower ridge breaks the leg early (here its mid restraint, at ~10.4 ms)."""
+    m, s = strike.prepare(
+        load_pedestrian(), limb("thigh"), limb("leg"), load_vehicle(sharp_lower_ridge=True)
+    )
+    times = {}
+    for dt in (engine.DT_S, engine.DT_S / 2):
+        st = strike.run(m, s, 0.035, dt=dt, every=1e-3)
+        times[dt] = st.final.t_fracture[:, 0]
+    a, b = times[engine.DT_S], times[engine.DT_S / 2]
+    assert np.isfinite(a[list(LEG_JOINTS)]).any()  # the leg fractures
+    assert np.array_equal(np.isfinite(a), np.isfinite(b))  # the same joints, and
+    assert np.nanmax(np.abs(a - b)) < 1e-4  # within 0.1 ms
 
 
 def test_a_restraint_fractures_when_its_moment_reaches_the_criterion(struck):
