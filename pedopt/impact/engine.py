@@ -21,7 +21,6 @@ from pedopt.sim.forces import (
     damping_torque,
     friction_force,
     pwl_energy,
-    pwl_odd,
     pwl_odd_energy,
     pwl_odd_with_slopes,
     pwl_with_slopes,
@@ -178,7 +177,7 @@ def joint_forces(
     fa = k * axial + c * axial_rate
     if m.slider >= 0:
         j = m.slider
-        slide = pwl_odd(shear[j], m.shear_x, m.shear_y, m.shear_x.size)
+        slide = pwl_odd_with_slopes(shear[j], m.shear_x, m.shear_s, m.shear_x.size)
         fs[j] = np.where(b[j], fs[j], slide + m.shear_c * o.damping * shear_rate[j])
     f_on_a = (fs * nr[0] + fa * ax[0], fs * nr[1] + fa * ax[1])
     _apply(gen, m.inc_a - m.inc_b, f_on_a, (0.0, 0.0))

@@ -167,6 +167,7 @@ class ImpactModel:
     slider: int
     shear_x: np.ndarray
     shear_y: np.ndarray
+    shear_s: np.ndarray  # its pwl_slopes
     shear_c: float
     theta_c: float
     delta_c: float
@@ -482,6 +483,7 @@ def build_model(
         slider=KNEE,
         shear_x=ped.knee_shear.x,
         shear_y=ped.knee_shear.y,
+        shear_s=pwl_slopes(ped.knee_shear.x, ped.knee_shear.y, ped.knee_shear.x.size),
         shear_c=ped.knee_shear_damping_Ns_m,
         theta_c=ped.theta_c_rad,
         delta_c=ped.delta_c_m,

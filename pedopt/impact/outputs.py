@@ -1,7 +1,9 @@
 """A strike's files: histories.csv, events.csv, targets.csv, impact.png, frames.png.
 
 Signs in every file are SAE J211 (+Y right = lateral for the struck right limb, +Z down);
-the paper's "upward" acceleration is -Z and is reported as such with its magnitude.
+the paper's "upward" acceleration is -Z and is reported as such with its magnitude. A
+joint angle is phi_distal - phi_proximal, + turning the distal body's +Z toward -Y: the
+knee's valgus is its negative (the leg turned laterally), the ankle's + is inversion.
 """
 
 from __future__ import annotations
@@ -130,9 +132,19 @@ def events_frame(st: Strike) -> pd.DataFrame:
 
 
 def ankle_peaks(st: Strike) -> pd.DataFrame:
-    """Peak ankle inversion/eversion angles (deg) per design (no risk function given)."""
+    """Peak ankle inversion/eversion angles (deg) per design (no risk function given).
+
+    The ankle angle is phi_foot - phi_L4: positive turns the foot's sole toward -Y, the
+    midline of the struck right limb, so + is inversion and - eversion.
+    """
     a = np.degrees(st.histories["phi"][:, -1])
-    return pd.DataFrame({"design": np.arange(st.model.n), "max_deg": a.max(0), "min_deg": a.min(0)})
+    return pd.DataFrame(
+        {
+            "design": np.arange(st.model.n),
+            "peak_inversion_deg": np.maximum(a.max(0), 0.0),
+            "peak_eversion_deg": np.maximum(-a.min(0), 0.0),
+        }
+    )
 
 
 def plot_impact(st: Strike, design: int = 0) -> Figure:
@@ -275,8 +287,8 @@ def summary(st: Strike, design: int = 0) -> list[str]:
     lines.append(f"  first knee criterion: {injuries.first_knee_criterion(st.final, design)}")
     ankle = np.degrees(st.histories["phi"][:, -1, design])
     lines.append(
-        f"  ankle: peak angles {ankle.max():+.1f} and {ankle.min():+.1f} deg "
-        "(no risk function given: no ankle injury)"
+        f"  ankle: peak inversion {max(ankle.max(), 0):.1f} deg, eversion "
+        f"{max(-ankle.min(), 0):.1f} deg (no risk function given: no ankle injury)"
     )
     n = st.model.n
     if n > 1:
