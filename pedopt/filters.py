@@ -20,7 +20,8 @@ def check_cfc(cfc: object, where: str) -> float:
     """``cfc`` as 0 (no filtering) or one of the J211 classes, else a one-line error."""
     if isinstance(cfc, bool) or not isinstance(cfc, int | float) or cfc not in (0, *J211_CLASSES):
         classes = ", ".join(str(c) for c in J211_CLASSES)
-        raise UserError(f"{where} = {cfc!r}; expected an SAE J211 class ({classes}) or 0 (raw)")
+        value = f"{where} {cfc:g}:" if where.startswith("--") else f"{where} = {cfc!r};"
+        raise UserError(f"{value} expected an SAE J211 class ({classes}) or 0 (raw)")
     return float(cfc)
 
 

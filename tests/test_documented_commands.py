@@ -572,7 +572,7 @@ CASES: dict[str, Case] = {
     ),
     "bad --cfc": Case(
         "simulate leg --location mid_span --cfc 5000 --plot {tmp}/never.png",
-        refused("--cfc 5000: expected a class below 1203"),
+        refused("--cfc 5000: expected an SAE J211 class (60, 180, 600, 1000) or 0 (raw)"),
         status=2,
     ),
     "optimise --out inside a file": Case(
