@@ -3,18 +3,22 @@
 Figures are medians of repeated runs, and ratios (batch speed-up, --jobs scaling,
 the speed-up over the previous kernel) come from runs interleaved in the same
 session, because this machine is shared and noisy. The previous kernel is
-:mod:`pedopt.sim.kernel_v1`, a frozen copy of the compiled engine as it was before
-issue 14, run on the same prepared problems the way :func:`simulate` ran it then.
+``benchmarks/kernel_v1.py``, a frozen copy of the compiled engine as it was before
+issue 14, run on the same prepared problems the way :func:`simulate` ran it then. It is
+not part of the installed package: outside a checkout of the repository the bench times
+the current kernel alone and says so.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import platform
 import statistics
 import sys
 import time
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -32,7 +36,9 @@ SHIPPED = (
     "thigh_distal_third",
     "thigh_mid_span",
 )
-PREVIOUS_KERNEL = "`pedopt.sim.kernel_v1` (the compiled engine before issue 14, frozen)"
+PREVIOUS_KERNEL = "`benchmarks/kernel_v1.py` (the compiled engine before issue 14, frozen)"
+PREVIOUS_KERNEL_FILE = repo_root() / "benchmarks" / "kernel_v1.py"
+_PREVIOUS_MODULE = "pedopt_benchmarks_kernel_v1"  # not a pedopt module: it is not shipped
 
 
 def bench_cases(configuration: str, every: bool) -> list[tuple[str, str]]:
@@ -60,12 +66,25 @@ def _designs(space: Any, n: int, seed: int) -> np.ndarray:
     return space.lower + rng.random((n, space.n_var)) * (space.upper - space.lower)
 
 
+def has_previous_kernel() -> bool:
+    """True when the checkout holds the frozen previous kernel (an installed package does not)."""
+    return PREVIOUS_KERNEL_FILE.is_file()
+
+
+def _previous_kernel() -> ModuleType:
+    module = sys.modules.get(_PREVIOUS_MODULE)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(_PREVIOUS_MODULE, PREVIOUS_KERNEL_FILE)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[_PREVIOUS_MODULE] = module
+        spec.loader.exec_module(module)
+    return module
+
+
 def simulate_previous(rig: Any, chars: Any, options: Any) -> Any:
     """The previous kernel on the problem ``simulate`` would solve, as simulate ran it."""
-    from pedopt.sim import kernel_v1
-
     problem = prepare(rig, chars, options)
-    return kernel_v1.run(problem, allocate(problem))
+    return _previous_kernel().run(problem, allocate(problem))
 
 
 def max_relative_difference(a: np.ndarray, b: np.ndarray) -> float:
@@ -98,7 +117,8 @@ def simulator_throughput(
 
     All batch sizes are timed in interleaved rounds so machine noise hits them alike;
     the speed-up is each batch's per-design throughput over batch 1's, same run. With
-    ``previous`` the previous kernel runs each batch right after the current one, and
+    ``previous`` (and a checkout that has it: :func:`has_previous_kernel`) the previous
+    kernel runs each batch right after the current one, and
     each row also holds its median and the ratio of the two; the outputs of both on the
     largest batch are compared (the speed-up is for the same numbers). ``study`` is a
     shipped segment or a study file (default: the configuration's segment).
@@ -108,6 +128,10 @@ def simulator_throughput(
     rig = s.rigs[configuration]
     options = s.sim_options(configuration, dt=dt, engine=engine)
     previous = previous and engine != "numpy"
+    if previous and not has_previous_kernel():
+        print(f"no previous kernel at {PREVIOUS_KERNEL_FILE} (it is in the repository only):")
+        print("  timing the current kernel alone, with no same-run ratio")
+        previous = False
     chars = {n: s.space.decode(_designs(s.space, n, seed=n)) for n in batch_sizes}
     simulate(rig, chars[batch_sizes[0]], options)  # compile / warm caches
     if previous:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -152,6 +153,33 @@ def test_previous_kernel_is_timed_right_after_the_current_one(stubbed_both):
         assert rows[n]["previous_designs_per_s"] == pytest.approx(n / (3 * (0.004 + 0.001 * n)))
     # the outputs compared: 1 against 1 + 1e-12, relative to the previous kernel's values
     assert r["max_relative_difference_vs_previous"] == pytest.approx(1e-12 / (1 + 1e-12))
+
+
+def test_without_the_previous_kernel_the_current_one_is_timed_alone(
+    stubbed_both, monkeypatch, tmp_path, capsys
+):
+    """An installed package has no benchmarks/: the bench says so and quotes no ratio."""
+    monkeypatch.setattr(bench, "PREVIOUS_KERNEL_FILE", tmp_path / "kernel_v1.py")
+    r = simulator_throughput("thigh_mid_span", batch_sizes=(1, 8), repeats=1, previous=True)
+    assert [kind for kind, _ in stubbed_both] == ["new"] * 3
+    assert not any("previous" in key for row in r["results"] for key in row)
+    assert "previous_kernel" not in r
+    assert "no previous kernel at" in capsys.readouterr().out
+
+
+def test_previous_kernel_lives_in_the_checkout_not_the_package():
+    import importlib.util
+
+    assert importlib.util.find_spec("pedopt.sim.kernel_v1") is None
+    assert bench.PREVIOUS_KERNEL_FILE == repo_root() / "benchmarks" / "kernel_v1.py"
+    assert bench.has_previous_kernel()
+    project = tomllib.loads((repo_root() / "pyproject.toml").read_text())
+    include = project["tool"]["setuptools"]["packages"]["find"]["include"]
+    assert include == ["pedopt*"], "benchmarks/ must stay out of the shipped packages"
+    # loading it compiles nothing; it is the frozen engine with its own entry point
+    module = bench._previous_kernel()
+    assert Path(module.__file__) == bench.PREVIOUS_KERNEL_FILE
+    assert callable(module.run) and module.available()
 
 
 def test_max_relative_difference_sees_nans_and_scale():

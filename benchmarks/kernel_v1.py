@@ -2,8 +2,10 @@
 
 ``pedopt bench`` runs it back to back with :mod:`pedopt.sim.kernel`, interleaved, so
 the speed-up of the current kernel is a ratio measured in the same run on the same
-machine. Nothing else imports it. Its physics is the same as the numpy reference's
-(it passed the same verification tests at commit 13dd7d6); do not edit it.
+machine. It lives in the repository, not in the shipped package: :mod:`pedopt.bench`
+loads it from this file when the checkout has it. Its physics is the same as the numpy
+reference's (it passed the same verification tests at commit 13dd7d6); do not edit its
+arithmetic (it left ``pedopt/sim/`` unchanged but for this docstring and its cache guard).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ try:  # numba is a core dependency; the numpy engine still works without it
 except ImportError:  # pragma: no cover - exercised only on broken installs
     numba = None
 
-from pedopt.sim import forces
+from pedopt.sim import forces, types
 from pedopt.sim.jitcache import ensure_fresh_cache
 from pedopt.sim.types import DIVERGED, STOPPED, Problem, SimulationResult
 
@@ -40,7 +42,8 @@ WORK_SIZE = 5
 STOP_TIME, STOP_DEFLECTION, STOP_MOMENT = 0, 1, 2  # then J totals, then J elastic torques
 
 # numba's cache sees edits to this file only; drop it when forces.py or types.py changed
-ensure_fresh_cache(__file__)
+# (named here: outside the package, the guard cannot find the pedopt modules on its own)
+ensure_fresh_cache(__file__, [forces.__file__, types.__file__])
 
 
 def available() -> bool:
