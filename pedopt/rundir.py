@@ -20,7 +20,7 @@ import pandas as pd
 
 from pedopt.config import load_toml
 from pedopt.errors import UserError
-from pedopt.optimise.settings import OptimiseSettings, settings_from_dict
+from pedopt.run_settings import OptimiseSettings, settings_from_dict
 from pedopt.study import Study, load_study
 
 CONFIG = "config.toml"

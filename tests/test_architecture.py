@@ -118,3 +118,31 @@ def test_help_imports_neither_pyplot_pandas_nor_the_simulator():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def _reach(g: dict[str, set[str]], start: str) -> set[str]:
+    """Every module ``start`` depends on, transitively."""
+    seen: set[str] = set()
+    todo = [start]
+    while todo:
+        for dep in g[todo.pop()] - seen:
+            seen.add(dep)
+            todo.append(dep)
+    return seen
+
+
+def test_the_run_directory_does_not_reach_up_into_the_optimiser():
+    """The optimiser writes runs and later stages read them: rundir sits below both, with the
+    settings it reads back (run_settings) below it."""
+    g = graph()
+    assert {m for m in g["pedopt.rundir"] if m.startswith("pedopt.optimise")} == set()
+    assert "pedopt.run_settings" in g["pedopt.rundir"]
+    above = ("pedopt.optimise", "pedopt.rundir", "pedopt.study", "pedopt.report")
+    assert {m for m in _reach(g, "pedopt.run_settings") if m.startswith(above)} == set()
+
+
+def test_the_report_is_the_top_floor():
+    """Only commands render the report; an analysis returns its results to them."""
+    g = graph()
+    importers = {m for m, deps in g.items() if "pedopt.report" in deps}
+    assert importers and all(m.startswith("pedopt.cli") for m in importers), importers

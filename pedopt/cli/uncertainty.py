@@ -125,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
+    from pedopt.report import write_report
     from pedopt.rundir import open_run
     from pedopt.uncertainty import files
     from pedopt.uncertainty.pipeline import Progress, load_settings_of, run_uncertainty
@@ -180,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
             f"{inner}interrupted; the analysis's checkpoints are safe; resume with: {command}",
             command,
         ) from None
+    # the pipeline returns its results; the report, the top floor, is rendered here
+    write_report(args.run_dir, corridor_dir=args.corridors)
     spread = result.injury_spread
     print(f"{run_.segment} injury moments (restraint moment at 50% risk), selected design:")
     for name in run_.study.configurations:

@@ -1,222 +1,26 @@
-"""Optimiser settings: read a profile of ``configs/optimise.toml`` into checked dataclasses."""
+"""Optimiser settings: read a profile of ``configs/optimise.toml`` into checked dataclasses.
+
+The dataclasses and their checks live in :mod:`pedopt.run_settings`, below the run
+directory that records them; they are re-exported here for the optimiser's callers.
+"""
 
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
 
 from pedopt.config import config_dir, load_toml
-from pedopt.objectives import ObjectiveSettings
-
-
-@dataclass(frozen=True)
-class DOESettings:
-    n_initial: int
-    batch_size: int
-    budget: int
-    q2_target: float
-    min_distance: float
-
-
-@dataclass(frozen=True)
-class NSGA2Settings:
-    pop_size: int
-    n_offsprings: int
-    crossover_prob: float
-    crossover_eta: float
-    mutation_eta: float
-    mutation_prob: float
-    eliminate_duplicates: bool
-
-
-@dataclass(frozen=True)
-class TerminationSettings:
-    max_generations: int
-    max_evaluations: int
-    window: int
-    hv_tolerance: float
-    hv_reference: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class SelectionSettings:
-    rule: str
-    weights: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class SimulationSettings:
-    engine: str
-    moment_support: str
-
-
-@dataclass(frozen=True)
-class OptimiseSettings:
-    """A fully resolved optimiser profile."""
-
-    profile: str
-    seed: int
-    dt_s: float
-    output_interval_s: float
-    travel_margin_mm: float
-    objectives: ObjectiveSettings
-    doe: DOESettings
-    nsga2: NSGA2Settings
-    termination: TerminationSettings
-    selection: SelectionSettings
-    simulation: SimulationSettings
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain nested dict (TOML/JSON ready)."""
-        d = asdict(self)
-        d["termination"]["hv_reference"] = list(self.termination.hv_reference)
-        d["selection"]["weights"] = list(self.selection.weights)
-        return d
-
-
-_SECTIONS = {
-    "objectives": ObjectiveSettings,
-    "doe": DOESettings,
-    "nsga2": NSGA2Settings,
-    "termination": TerminationSettings,
-    "selection": SelectionSettings,
-    "simulation": SimulationSettings,
-}
-_SCALARS = {"seed": int, "dt_s": float, "output_interval_s": float, "travel_margin_mm": float}
-MAX_SEED = 2**63 - 1  # TOML integers are signed 64-bit
-
-
-def _scalar(key: str, value: Any, where: str) -> int | float:
-    """A top-level number of a profile, refused (not truncated) when of the wrong kind."""
-    if _SCALARS[key] is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where}.{key} = {value!r}; expected an integer")
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{where}.{key} = {value!r}; expected a number")
-    return float(value)
-
-
-# Keys added after runs were first written: a config.toml without them reads as the
-# behaviour it was run with (f1 = NRMS; the rating grid was never used). Every other key
-# must be stated.
-_ADDED_LATER: dict[str, tuple[str, ...]] = {"objectives": ("f1", "rating_points")}
-
-
-def _build(cls: type, table: dict[str, Any], where: str, optional: tuple[str, ...] = ()) -> Any:
-    names = [f.name for f in fields(cls)]
-    unknown = sorted(set(table) - set(names))
-    missing = [n for n in names if n not in table and n not in optional]
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; expected {names}")
-    if missing:
-        raise ValueError(f"{where}: missing key(s) {', '.join(missing)}")
-    values = {}
-    for f in fields(cls):
-        if f.name not in table:
-            continue  # an optional key: the dataclass default applies
-        v = table[f.name]
-        if f.name in ("hv_reference", "weights"):
-            if not (isinstance(v, list) and len(v) == 2):
-                raise ValueError(f"{where}.{f.name} = {v!r}; expected a list of two numbers")
-            v = (float(v[0]), float(v[1]))
-        values[f.name] = v
-    try:
-        return cls(**values)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: {exc}") from None
-
-
-def check_settings(s: OptimiseSettings) -> None:
-    """Raise one clear error for the first inconsistent value."""
-    d, g, t, sel = s.doe, s.nsga2, s.termination, s.selection
-    rules = [
-        (0 <= s.seed <= MAX_SEED, "seed", f"an integer in [0, {MAX_SEED}]"),
-        (0 < s.dt_s <= 1e-4, "dt_s", "a time step in (0, 1e-4] s"),
-        (s.output_interval_s >= s.dt_s, "output_interval_s", ">= dt_s"),
-        (s.travel_margin_mm >= 0, "travel_margin_mm", ">= 0"),
-        (d.n_initial >= 2, "doe.n_initial", ">= 2"),
-        (d.batch_size >= 1, "doe.batch_size", ">= 1"),
-        (d.budget >= d.n_initial, "doe.budget", f">= doe.n_initial ({d.n_initial})"),
-        (0 < d.q2_target <= 1, "doe.q2_target", "in (0, 1]"),
-        (d.min_distance >= 0, "doe.min_distance", ">= 0"),
-        (g.pop_size >= 4, "nsga2.pop_size", ">= 4"),
-        (g.n_offsprings >= 2, "nsga2.n_offsprings", ">= 2"),
-        (0 <= g.crossover_prob <= 1, "nsga2.crossover_prob", "in [0, 1]"),
-        (g.crossover_eta > 0, "nsga2.crossover_eta", "> 0"),
-        (g.mutation_eta > 0, "nsga2.mutation_eta", "> 0"),
-        (0 <= g.mutation_prob <= 1, "nsga2.mutation_prob", "in [0, 1] (0 means 1/n_var)"),
-        (t.max_generations >= 1, "termination.max_generations", ">= 1"),
-        (t.max_evaluations >= d.n_initial, "termination.max_evaluations", ">= doe.n_initial"),
-        (t.window >= 1, "termination.window", ">= 1"),
-        (t.hv_tolerance >= 0, "termination.hv_tolerance", ">= 0"),
-        (min(t.hv_reference) > 0, "termination.hv_reference", "two positive numbers"),
-        (sel.rule in ("asf", "knee"), "selection.rule", "'asf' or 'knee'"),
-        (min(sel.weights) > 0, "selection.weights", "two positive numbers"),
-        (
-            s.simulation.engine in ("auto", "numpy", "numba"),
-            "simulation.engine",
-            "'auto', 'numpy' or 'numba'",
-        ),
-        (
-            s.simulation.moment_support in ("proximal", "distal", "mean"),
-            "simulation.moment_support",
-            "'proximal', 'distal' or 'mean'",
-        ),
-    ]
-    for ok, name, expected in rules:
-        if not ok:
-            value = _value_text(s, name)
-            raise ValueError(f"optimiser setting {name} = {value} is invalid; expected {expected}")
-
-    if s.objectives.f1 == "iso18571":
-        from pedopt import rating
-
-        if not rating.available():
-            raise ValueError(
-                "optimiser setting objectives.f1 = 'iso18571' needs the optional package "
-                "'objective-rating-metrics' (pip install 'pedopt[rating]'); expected it "
-                "installed, or f1 = 'nrms'"
-            )
-
-
-def _value_text(s: OptimiseSettings, name: str) -> str:
-    """A setting's value as the user wrote it in TOML (numbers plain, strings quoted)."""
-    value: Any = s
-    for part in name.split("."):
-        value = getattr(value, part)
-    if isinstance(value, str):
-        return repr(value)
-    if isinstance(value, tuple):
-        return "[" + ", ".join(f"{float(v):g}" for v in value) + "]"
-    if isinstance(value, bool):
-        return str(value).lower()
-    if isinstance(value, int):
-        return str(value)
-    return f"{float(value):g}"
-
-
-def settings_from_dict(table: dict[str, Any], profile: str, where: str) -> OptimiseSettings:
-    """Build and check settings from one profile's table."""
-    allowed = set(_SCALARS) | set(_SECTIONS)
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise ValueError(
-            f"{where}: unknown key(s) {', '.join(unknown)}; expected {', '.join(sorted(allowed))}"
-        )
-    missing = sorted(allowed - set(table))
-    if missing:
-        raise ValueError(f"{where}: missing key(s) {', '.join(missing)}")
-    kwargs: dict[str, Any] = {k: _scalar(k, table[k], where) for k in _SCALARS}
-    for key, cls in _SECTIONS.items():
-        if not isinstance(table[key], dict):
-            raise ValueError(f"{where}.{key}: expected a table")
-        kwargs[key] = _build(cls, table[key], f"{where}.{key}", _ADDED_LATER.get(key, ()))
-    settings = OptimiseSettings(profile=profile, **kwargs)
-    check_settings(settings)
-    return settings
+from pedopt.run_settings import (
+    MAX_SEED,
+    DOESettings,
+    NSGA2Settings,
+    OptimiseSettings,
+    SelectionSettings,
+    SimulationSettings,
+    TerminationSettings,
+    check_settings,
+    settings_from_dict,
+)
 
 
 def load_settings(
@@ -229,3 +33,17 @@ def load_settings(
         available = ", ".join(data) or "none (the file has no profile tables)"
         raise ValueError(f"{path}: no profile {profile!r}; available: {available}")
     return settings_from_dict(data[profile], profile, f"{path}: [{profile}]")
+
+
+__all__ = [
+    "MAX_SEED",
+    "DOESettings",
+    "NSGA2Settings",
+    "OptimiseSettings",
+    "SelectionSettings",
+    "SimulationSettings",
+    "TerminationSettings",
+    "check_settings",
+    "load_settings",
+    "settings_from_dict",
+]

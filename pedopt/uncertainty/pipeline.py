@@ -1,4 +1,4 @@
-"""The uncertainty analysis of a finished run: checkpointed stages, then tables, plots, report.
+"""The uncertainty analysis of a finished run: checkpointed stages, then tables and plots.
 
 Stages, in order, each written atomically when it ends and listed in
 ``checkpoint/state.json``, so a killed analysis resumed with ``resume=True`` repeats none
@@ -19,8 +19,10 @@ every generation) and ends with the same tables:
    (``corridor_scatter.csv``);
 6. ``combined``: the designs of 1 (evaluated and explored), 4 and 5 at the targets of 2;
 
-then ``injury_spread.csv``, ``sobol.csv``, ``identifiability.csv``, the plots, the
-manifest and the run's ``report.html`` (with its uncertainty section).
+then ``injury_spread.csv``, ``sobol.csv``, ``identifiability.csv``, the plots and the
+manifest. The pipeline returns its results and writes no report: the caller (``pedopt
+uncertainty``) renders the run's ``report.html`` with its uncertainty section, so the report
+stays the top floor and imports the analysis, not the other way round.
 """
 
 from __future__ import annotations
@@ -46,7 +48,6 @@ from pedopt.injury import PAPER_INJURY_MOMENTS_NM
 from pedopt.io import atomic_write_csv, atomic_write_json
 from pedopt.optimise.evaluate import Evaluator
 from pedopt.parallel import check_backend
-from pedopt.report import write_report
 from pedopt.rundir import CONFIG, EVALUATIONS, PARETO, RunData, config_differences, open_run
 from pedopt.sensitivity import neighbourhood_bounds
 from pedopt.uncertainty import files
@@ -690,8 +691,6 @@ class Analysis:
             "provenance": {n: c.provenance for n, c in self.run.study.corridors.items()},
         }
         atomic_write_json(self.folder / files.MANIFEST, manifest)
-        if self.run.selected is not None:
-            write_report(self.run.dir)
         return UncertaintyResult(self.folder, spread, sobol, ident, manifest)
 
     def write_plots(self, spread: pd.DataFrame, sobol: pd.DataFrame) -> None:
@@ -754,6 +753,9 @@ def run_uncertainty(  # noqa: PLR0913 - one keyword per option of `pedopt uncert
     on_stage: Callable[[str], None] | None = None,
 ) -> UncertaintyResult:
     """Analyse finished run ``run_dir`` into ``run_dir/uncertainty/`` (module docstring).
+
+    The run's report is not rewritten here (``pedopt.report.write_report`` reads the
+    analysis folder when called afterwards).
 
     ``settings`` default to ``profile``'s with the run's seed. With ``resume`` an existing
     analysis of the same settings continues from its last finished stage (or block);
