@@ -164,9 +164,11 @@ def test_stale_files_are_deleted_and_unrelated_files_kept(tmp_path):
 
 # ------------------------------------------------------------------ the real kernel
 
+KERNEL_MODULES = (kernel, *kernel.PIECES)
 
-def _kernel_call() -> ast.Call:
-    tree = ast.parse(Path(kernel.__file__).read_text())
+
+def _guard_call(module) -> ast.Call:
+    tree = ast.parse(Path(module.__file__).read_text())
     calls = [
         node.value
         for node in tree.body
@@ -174,24 +176,42 @@ def _kernel_call() -> ast.Call:
         and isinstance(node.value, ast.Call)
         and getattr(node.value.func, "id", None) == "ensure_fresh_cache"
     ]
-    assert len(calls) == 1, "kernel.py must call ensure_fresh_cache once at module level"
+    assert len(calls) == 1, f"{module.__name__} must call ensure_fresh_cache once at module level"
     return calls[0]
 
 
-def test_kernel_guards_its_cache_before_anything_is_compiled():
-    source = Path(kernel.__file__).read_text()
-    call = _kernel_call()
+def test_every_kernel_file_is_the_driver_or_one_of_its_pieces():
+    """A kernel*.py file the driver does not list would be compiled without a guard check."""
+    sim = Path(kernel.__file__).parent
+    assert {Path(m.__file__).resolve() for m in KERNEL_MODULES} == {
+        p.resolve() for p in sim.glob("kernel*.py")
+    }
+
+
+@pytest.mark.parametrize("module", KERNEL_MODULES, ids=lambda m: m.__name__)
+def test_each_kernel_module_guards_its_cache_before_anything_is_compiled(module):
+    source = Path(module.__file__).read_text()
+    call = _guard_call(module)
     assert isinstance(call.args[0], ast.Name) and call.args[0].id == "__file__"
-    first_jit = min(i for i, line in enumerate(source.splitlines(), 1) if "njit" in line)
+    if len(call.args) > 1:
+        pytest.fail(f"{module.__name__} lists its sources by hand; the default finds them all")
+    # the first jitted definition: a decorator, or the jit options themselves
+    first_jit = min(
+        i
+        for i, line in enumerate(source.splitlines(), 1)
+        if line.lstrip().startswith("@") or "njit(" in line
+    )
     assert call.lineno < first_jit
 
 
 def test_kernel_guard_covers_every_pedopt_module_it_imports():
-    call = _kernel_call()
+    call = _guard_call(kernel)
     covered = set(imported_pedopt_sources(kernel.__file__))
     if len(call.args) > 1:
         pytest.fail("kernel.py lists its sources by hand; the default discovers all of them")
     assert {Path(forces.__file__).resolve(), Path(types.__file__).resolve()} <= covered
+    # the pieces pasted into the block are hashed with the driver
+    assert {Path(m.__file__).resolve() for m in kernel.PIECES} <= covered
     # every pedopt module kernel.py imports, wherever the import is, is hashed
     root = Path(pedopt.__file__).parent
     for node in ast.walk(ast.parse(Path(kernel.__file__).read_text())):
@@ -230,35 +250,60 @@ def _import_kernel_copy(package_root: Path, cache: Path) -> str:
     return out.stdout.strip().splitlines()[-1]
 
 
-def test_importing_the_kernel_drops_its_cache_after_a_force_law_edit(tmp_path):
-    """Without compiling: cache files planted where numba keeps them survive an unchanged
-    import and an unrelated edit, and are gone after an edit to forces.py or types.py."""
+STEMS = tuple(Path(m.__file__).stem for m in KERNEL_MODULES)
+
+
+def test_importing_the_kernel_drops_its_cache_after_an_edit_to_any_source(tmp_path):
+    """Without compiling: cache files planted where numba keeps them, for the driver and each
+    piece, survive an unchanged import and an unrelated edit. After an edit to forces.py,
+    types.py or any kernel module, the driver's are gone (its block pastes every piece in),
+    and so are those of every module that imports the edited one."""
     root = tmp_path / "pkg"
     shutil.copytree(
         Path(pedopt.__file__).parent, root / "pedopt", ignore=shutil.ignore_patterns("__pycache__")
     )
     cache = tmp_path / "numba-cache"
     where = Path(_import_kernel_copy(root, cache))
-    assert (where / "kernel.sources.sha256").is_file()
+    for stem in STEMS:
+        assert (where / f"{stem}.sources.sha256").is_file(), stem
 
-    def plant() -> list[Path]:
-        files = [where / "kernel._run-299.py311.nbi", where / "kernel._run-299.py311.1.nbc"]
-        for f in files:
+    def plant() -> dict[str, list[Path]]:
+        files = {
+            stem: [where / f"{stem}._f-99.py311.nbi", where / f"{stem}._f-99.py311.1.nbc"]
+            for stem in STEMS
+        }
+        for f in (f for group in files.values() for f in group):
             f.write_text("compiled from the old sources")
         return files
 
+    def kept(files: dict[str, list[Path]]) -> set[str]:
+        return {stem for stem, group in files.items() if all(f.exists() for f in group)}
+
     planted = plant()
     _import_kernel_copy(root, cache)
-    assert all(f.exists() for f in planted), "an unchanged kernel must keep its cache"
+    assert kept(planted) == set(STEMS), "an unchanged kernel must keep its cache"
     report = root / "pedopt" / "report.py"
     report.write_text(report.read_text() + "\n# unrelated edit\n")
     _import_kernel_copy(root, cache)
-    assert all(f.exists() for f in planted), "a module the kernel does not compile changed"
+    assert kept(planted) == set(STEMS), "a module the kernel does not compile changed"
 
     sim = root / "pedopt" / "sim"
-    for edited in ("forces.py", "types.py"):
+    users = {
+        f"{stem}.py": {
+            other
+            for other in STEMS
+            if other == stem
+            or (sim / f"{stem}.py").resolve()
+            in {p.resolve() for p in imported_pedopt_sources(sim / f"{other}.py")}
+        }
+        for stem in STEMS
+    }
+    users["forces.py"] = set(STEMS)
+    users["types.py"] = {"kernel"}
+    for edited, dropped in users.items():
+        assert "kernel" in dropped, edited
         planted = plant()
         text = (sim / edited).read_text()
         (sim / edited).write_text(text + "\n# a changed law\n")
         _import_kernel_copy(root, cache)
-        assert not any(f.exists() for f in planted), f"stale kernel cache after editing {edited}"
+        assert kept(planted) == set(STEMS) - dropped, f"stale kernel cache after editing {edited}"

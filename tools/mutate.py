@@ -110,7 +110,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "kernel_one_lane_drops_a_facet",
-        "pedopt/sim/kernel.py",
+        "pedopt/sim/kernel_contact.py",
         "for j in range(min(CHUNK, hi - f0)):",
         "for j in range(min(CHUNK - 1, hi - f0)):",
         ("tests/test_kernel_blocks.py::test_a_batch_across_blocks_equals_its_designs_alone",),

@@ -1,6 +1,7 @@
 """Whether the compiled engine still has to be compiled (so the command line can say so).
 
-numba caches the machine code of :mod:`pedopt.sim.kernel` on disk; the first
+numba caches the machine code of :mod:`pedopt.sim.kernel` (and of the pieces it
+compiles in, ``kernel.PIECES``) on disk; the first
 call on a fresh clone compiles it, which takes about 20 s with no output. This
 module only looks at numba's cache index; it compiles and runs nothing.
 """
@@ -11,7 +12,8 @@ COMPILE_NOTICE = "compiling the simulator (first run only, ~20 s)…"
 
 
 def _entry_points() -> list:
-    """The kernel's jitted functions that get compiled and cached on their own."""
+    """The kernel's jitted functions that get compiled and cached on their own, in the
+    driver and in every piece it compiles in."""
     from pedopt.sim import kernel
 
     if not kernel.available():
@@ -21,10 +23,11 @@ def _entry_points() -> list:
     # functions inlined into their callers ("always") have no cache entry of their own
     return [
         f
-        for f in vars(kernel).values()
+        for module in (kernel, *kernel.PIECES)
+        for f in vars(module).values()
         if isinstance(f, Dispatcher)
         and f.targetoptions.get("inline", "never") == "never"
-        and f.__module__ == kernel.__name__
+        and f.__module__ == module.__name__
     ]
 
 
