@@ -146,3 +146,43 @@ def test_the_report_is_the_top_floor():
     g = graph()
     importers = {m for m, deps in g.items() if "pedopt.report" in deps}
     assert importers and all(m.startswith("pedopt.cli") for m in importers), importers
+
+
+def test_each_engine_owns_its_time_loop_and_simulate_only_dispatches():
+    """simulate.py prepares a problem and hands it to ``kernel.run`` or ``numpy_engine.run``,
+    the same call for both; neither time loop lives in it."""
+    import inspect
+
+    from pedopt.sim import kernel, numpy_engine
+
+    assert inspect.signature(kernel.run) == inspect.signature(numpy_engine.run)
+    tree = ast.parse((PKG / "sim" / "simulate.py").read_text())
+    loops = [
+        ast.unparse(node.iter if isinstance(node, ast.For) else node.test)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.For | ast.While) and "n_steps" in ast.unparse(node)
+    ]
+    assert loops == [], loops
+
+
+def test_the_simulator_slots_are_named_once_in_types():
+    """Both engines write the energy columns and the work slots by the names of types.py;
+    no other module of the simulator defines its own."""
+    from pedopt.sim import types
+
+    for i, term in enumerate(types.ENERGY_TERMS):
+        assert getattr(types, f"E_{term.upper()}") == i, term
+    slots = ("WORK_RAM", "WORK_DAMPING", "WORK_FRICTION", "WORK_SUPPORT", "WORK_SKIN")
+    assert sorted(getattr(types, s) for s in slots) == list(range(types.WORK_SIZE))
+    for path in (PKG / "sim").glob("*.py"):
+        if path.name == "types.py":
+            continue
+        defined = {
+            target.id
+            for node in ast.walk(ast.parse(path.read_text()))
+            if isinstance(node, ast.Assign)
+            for t in node.targets
+            for target in ([t] if isinstance(t, ast.Name) else getattr(t, "elts", []))
+            if isinstance(target, ast.Name)
+        }
+        assert not {n for n in defined if n.startswith(("WORK_", "E_"))}, path.name

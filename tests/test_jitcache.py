@@ -288,19 +288,15 @@ def test_importing_the_kernel_drops_its_cache_after_an_edit_to_any_source(tmp_pa
     assert kept(planted) == set(STEMS), "a module the kernel does not compile changed"
 
     sim = root / "pedopt" / "sim"
-    users = {
-        f"{stem}.py": {
-            other
-            for other in STEMS
-            if other == stem
-            or (sim / f"{stem}.py").resolve()
-            in {p.resolve() for p in imported_pedopt_sources(sim / f"{other}.py")}
-        }
-        for stem in STEMS
+    sources = {
+        stem: {p.resolve() for p in imported_pedopt_sources(sim / f"{stem}.py")} for stem in STEMS
     }
-    users["forces.py"] = set(STEMS)
-    users["types.py"] = {"kernel"}
-    for edited, dropped in users.items():
+    for edited in ("forces.py", "types.py", *(f"{stem}.py" for stem in STEMS)):
+        dropped = {
+            stem
+            for stem in STEMS
+            if f"{stem}.py" == edited or (sim / edited).resolve() in sources[stem]
+        }
         assert "kernel" in dropped, edited
         planted = plant()
         text = (sim / edited).read_text()

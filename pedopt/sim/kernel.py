@@ -41,12 +41,6 @@ from pedopt.sim.kernel_chain import (
 )
 from pedopt.sim.kernel_common import (
     LANES,
-    WORK_DAMPING,
-    WORK_FRICTION,
-    WORK_RAM,
-    WORK_SIZE,
-    WORK_SKIN,
-    WORK_SUPPORT,
     _entry_nogil,
     _jit,
     available,
@@ -64,7 +58,28 @@ from pedopt.sim.kernel_contact import (
     _workspace,
 )
 from pedopt.sim.kernel_supports import _rollers, _support_energies, _support_work, _supports
-from pedopt.sim.types import DIVERGED, STOPPED, Problem, SimulationResult
+from pedopt.sim.types import (
+    DIVERGED,
+    E_DAMPING_DISSIPATED,
+    E_FRICTION_DISSIPATED,
+    E_GRAVITY_WORK,
+    E_KINETIC,
+    E_RAM_WORK,
+    E_RESTRAINT_ELASTIC,
+    E_SKIN_DISSIPATED,
+    E_SKIN_ELASTIC,
+    E_SUPPORT_DISSIPATED,
+    E_SUPPORT_ELASTIC,
+    STOPPED,
+    WORK_DAMPING,
+    WORK_FRICTION,
+    WORK_RAM,
+    WORK_SIZE,
+    WORK_SKIN,
+    WORK_SUPPORT,
+    Problem,
+    SimulationResult,
+)
 
 # the modules compiled into the block besides this one (each guards its own numba cache)
 PIECES = (kernel_common, kernel_contact, kernel_chain, kernel_supports)
@@ -230,16 +245,16 @@ def _record(
             r_ang[i, sample, k] = phi[k, w]
             r_el[i, sample, k] = el[k, w]
             r_dmp[i, sample, k] = dm[k, w]
-        r_en[i, sample, 0] = work[WORK_RAM, w]
-        r_en[i, sample, 1] = gravity * (wsum[w] - wsum0[w])
-        r_en[i, sample, 2] = restraint_e[w] - e0[0, w]
-        r_en[i, sample, 3] = skin_energy[w] - e0[1, w]
-        r_en[i, sample, 4] = support_energy[w] - e0[2, w]
-        r_en[i, sample, 5] = kin[w] - e0[3, w]
-        r_en[i, sample, 6] = work[WORK_DAMPING, w]
-        r_en[i, sample, 7] = work[WORK_FRICTION, w]
-        r_en[i, sample, 8] = work[WORK_SUPPORT, w]
-        r_en[i, sample, 9] = work[WORK_SKIN, w]
+        r_en[i, sample, E_RAM_WORK] = work[WORK_RAM, w]
+        r_en[i, sample, E_GRAVITY_WORK] = gravity * (wsum[w] - wsum0[w])
+        r_en[i, sample, E_RESTRAINT_ELASTIC] = restraint_e[w] - e0[0, w]
+        r_en[i, sample, E_SKIN_ELASTIC] = skin_energy[w] - e0[1, w]
+        r_en[i, sample, E_SUPPORT_ELASTIC] = support_energy[w] - e0[2, w]
+        r_en[i, sample, E_KINETIC] = kin[w] - e0[3, w]
+        r_en[i, sample, E_DAMPING_DISSIPATED] = work[WORK_DAMPING, w]
+        r_en[i, sample, E_FRICTION_DISSIPATED] = work[WORK_FRICTION, w]
+        r_en[i, sample, E_SUPPORT_DISSIPATED] = work[WORK_SUPPORT, w]
+        r_en[i, sample, E_SKIN_DISSIPATED] = work[WORK_SKIN, w]
 
 
 @_entry_nogil

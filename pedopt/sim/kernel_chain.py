@@ -14,7 +14,6 @@ import numpy as np
 
 from pedopt.sim.jitcache import ensure_fresh_cache
 from pedopt.sim.kernel_common import (
-    WORK_DAMPING,
     _damping_torque,
     _energy_extension,
     _energy_segment,
@@ -24,6 +23,7 @@ from pedopt.sim.kernel_common import (
     _jit,
     _segment,
 )
+from pedopt.sim.types import WORK_DAMPING
 
 # numba's cache sees edits to this file only; drop it when a module it imports changed
 ensure_fresh_cache(__file__)

@@ -27,11 +27,7 @@ from pedopt.sim.jitcache import ensure_fresh_cache
 LANES = 16  # designs per block (four AVX2 registers of doubles per lane loop)
 LANE_TOKEN = (0,) * LANES  # its length tells numba the lane count at compile time
 
-# Slots of the accumulated work (J), as numpy_engine.State.work.
-WORK_RAM, WORK_DAMPING, WORK_FRICTION, WORK_SUPPORT, WORK_SKIN = 0, 1, 2, 3, 4
-WORK_SIZE = 5
-
-# numba's cache sees edits to this file only; drop it when forces.py or types.py changed
+# numba's cache sees edits to this file only; drop it when a module it imports changed
 ensure_fresh_cache(__file__)
 
 

@@ -18,7 +18,6 @@ from pedopt.sim.jitcache import ensure_fresh_cache
 from pedopt.sim.kernel_common import (
     LANE_TOKEN,
     LANES,
-    WORK_SKIN,
     _axial_energy,
     _axial_force,
     _contact_normal,
@@ -30,6 +29,7 @@ from pedopt.sim.kernel_common import (
     _jit,
     _segment,
 )
+from pedopt.sim.types import WORK_SKIN
 
 TABLE_SLOTS = 3  # contact-table segments in the vector loop (skins have 3); longer: 8, 16...
 WINDOW_MARGIN = 1.0e-3  # m: facets this far from touching a nose stay out of the loop

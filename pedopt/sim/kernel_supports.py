@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from pedopt.sim.jitcache import ensure_fresh_cache
 from pedopt.sim.kernel_common import (
-    WORK_FRICTION,
-    WORK_SUPPORT,
     _axial_energy,
     _axial_force,
     _friction,
@@ -18,6 +16,7 @@ from pedopt.sim.kernel_common import (
     _support_energy,
     _support_normal,
 )
+from pedopt.sim.types import WORK_FRICTION, WORK_SUPPORT
 
 # numba's cache sees edits to this file only; drop it when a module it imports changed
 ensure_fresh_cache(__file__)
@@ -27,7 +26,8 @@ ensure_fresh_cache(__file__)
 def _rollers(
     support_body, support_local, plate_w, friction, at_contact, k_axial, c_axial, gap_axial
 ):
-    """The rig's rollers as one tuple (a call of more than 30 arguments is not inlined)."""
+    """The rig's rollers as one tuple: Python passes a call of more than 30 arguments as
+    ``*args``, which numba cannot inline."""
     return (
         support_body,
         support_local,

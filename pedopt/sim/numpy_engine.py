@@ -5,7 +5,9 @@ design are ``q = (u, w of joint 0, theta_0..theta_{B-1})`` with absolute body
 angles, so restraint angle ``phi_k = theta_{k+1} - theta_k``. Body 0 and body 1
 hang from joint 0, body b >= 2 from joint b - 1. :func:`evaluate` gives the
 accelerations and every measured quantity at a state; :func:`step` is the pure
-semi-implicit (symplectic) Euler step, the "Euler" fixed step of the paper.
+semi-implicit (symplectic) Euler step, the "Euler" fixed step of the paper; :func:`run`
+takes a prepared problem through its time loop (the stops, the divergence checks, the
+recorded samples), as :func:`pedopt.sim.kernel.run` does for the compiled engine.
 Force laws come from :mod:`pedopt.sim.forces`, the one place that defines them.
 
 Work over a step is each force at the step's start times the velocity the step
@@ -20,9 +22,30 @@ from dataclasses import dataclass
 import numpy as np
 
 from pedopt.sim import forces
-from pedopt.sim.types import Problem
-
-N_DISSIPATION = 5  # ram work, restraint damping, support friction, support damping, skin
+from pedopt.sim.types import (
+    DIVERGED,
+    E_DAMPING_DISSIPATED,
+    E_FRICTION_DISSIPATED,
+    E_GRAVITY_WORK,
+    E_KINETIC,
+    E_RAM_WORK,
+    E_RESTRAINT_ELASTIC,
+    E_SKIN_DISSIPATED,
+    E_SKIN_ELASTIC,
+    E_SUPPORT_DISSIPATED,
+    E_SUPPORT_ELASTIC,
+    ENERGY_TERMS,
+    STOPPED,
+    WORK_DAMPING,
+    WORK_FRICTION,
+    WORK_RAM,
+    WORK_SIZE,
+    WORK_SKIN,
+    WORK_SUPPORT,
+    Problem,
+    SimulationResult,
+    segment_moment,
+)
 
 
 @dataclass(frozen=True)
@@ -32,7 +55,7 @@ class State:
     q: np.ndarray
     v: np.ndarray
     k: int
-    work: np.ndarray  # (N, N_DISSIPATION) J: ram work, then the four dissipations
+    work: np.ndarray  # (N, WORK_SIZE) J: ram work, then the four dissipations (WORK_*)
 
 
 def rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -317,19 +340,21 @@ def evaluate(p: Problem, q: np.ndarray, v: np.ndarray, k: int) -> dict[str, np.n
 
 
 def dissipation_power(p: Problem, f: dict[str, np.ndarray], v_next: np.ndarray) -> np.ndarray:
-    """(N, N_DISSIPATION) power of the step's forces over the velocities the step produced."""
+    """(N, WORK_SIZE) power of the step's forces over the velocities the step produced."""
     rig = p.rig
     ps = f["pose"]
     pv = parent_velocity(v_next, ps)
     n = v_next.shape[0]
-    out = np.zeros((n, N_DISSIPATION))
-    out[:, 0] = f["ram_force"] * f["ram_v"]
-    out[:, 1] = np.sum(f["damping"] * (v_next[:, 3:] - v_next[:, 2:-1]), axis=1)
+    out = np.zeros((n, WORK_SIZE))
+    out[:, WORK_RAM] = f["ram_force"] * f["ram_v"]
+    out[:, WORK_DAMPING] = np.sum(f["damping"] * (v_next[:, 3:] - v_next[:, 2:-1]), axis=1)
     sb = rig.support_body
     slide = point_velocity(pv, v_next, sb, f["lever"])[..., 0]
-    out[:, 2] = -np.sum(f["friction"] * slide, axis=1)
+    out[:, WORK_FRICTION] = -np.sum(f["friction"] * slide, axis=1)
     vel = point_velocity(pv, v_next, sb, f["support_r"])
-    out[:, 3] = np.sum(f["normal_excess"] * vel[..., 1] - f["axial_excess"] * vel[..., 0], axis=1)
+    out[:, WORK_SUPPORT] = np.sum(
+        f["normal_excess"] * vel[..., 1] - f["axial_excess"] * vel[..., 0], axis=1
+    )
     # contact damping and friction, from each nose's normal and tangential directions
     fb = rig.facet_body
     vel_f = point_velocity(pv, v_next, fb, f["facet_r"])
@@ -339,9 +364,9 @@ def dissipation_power(p: Problem, f: dict[str, np.ndarray], v_next: np.ndarray) 
     ):
         pen_rate = -np.sum(vel_f * unit, axis=-1)
         slip = np.sum(vel_f * perp(unit), axis=-1)
-        out[:, 4] += np.sum(excess * pen_rate - f_t * slip, axis=1)
+        out[:, WORK_SKIN] += np.sum(excess * pen_rate - f_t * slip, axis=1)
     vel_g = point_velocity(pv, v_next, rig.grip_body, f["grip_r"])[..., 0]
-    out[:, 4] -= np.sum(f["grip_excess"] * vel_g, axis=1)
+    out[:, WORK_SKIN] -= np.sum(f["grip_excess"] * vel_g, axis=1)
     return out
 
 
@@ -353,3 +378,116 @@ def step(p: Problem, s: State) -> tuple[State, dict[str, np.ndarray]]:
     q1 = s.q + dt * v1
     work = s.work + dt * dissipation_power(p, f, v1)
     return State(q1, v1, s.k + 1, work), f
+
+
+def _stored_energies(p: Problem, f: dict[str, np.ndarray], v: np.ndarray) -> np.ndarray:
+    """(N, 4) restraint elastic, skin elastic, support elastic and kinetic energy."""
+    K = p.r_xs.shape[2]
+    xs_t, ys_t = np.moveaxis(p.r_xs, 2, 0), np.moveaxis(p.r_ys, 2, 0)
+    kinetic = 0.5 * np.einsum("ni,nij,nj->n", v, f["mass_matrix"], v)
+    restraint = forces.pwl_odd_energy(f["phi"], xs_t, ys_t, K).sum(axis=1)
+    return np.column_stack([restraint, f["skin_energy"], f["support_energy"], kinetic])
+
+
+def run(p: Problem, res: SimulationResult) -> SimulationResult:
+    """Run the numpy engine on a prepared problem, filling ``res`` in place.
+
+    ``res`` must come NaN-filled (``allocate(p)``): a design that ended leaves the samples
+    after its end as they were. A design whose numbers overflow is flagged DIVERGED by the
+    finiteness checks (as in the kernel); its floating-point warnings must not abort the
+    batch (``-W error``).
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return _run(p, res)
+
+
+def _run(p: Problem, res: SimulationResult) -> SimulationResult:
+    o = p.options
+    n = p.n_designs
+    dt = o.dt
+    state = State(p.q0.copy(), np.zeros_like(p.q0), 0, np.zeros((n, WORK_SIZE)))
+    active = np.ones(n, dtype=bool)
+    prev_moment = np.full(n, -np.inf)
+    prev_total = prev_elastic = np.zeros((n, p.n_bodies - 1))
+    e0 = cg_w0 = tare = None
+    for k in range(p.n_steps + 1):
+        t = k * dt
+        new, f = step(p, state)
+        if k == 0:
+            tare = f["reaction"].copy() if o.tare_load_cells else np.zeros_like(f["reaction"])
+        reaction = f["reaction"] - tare
+        moment = segment_moment(reaction, f["arm"], p.moment_support)
+        record = k % p.record_every == 0
+        if record:  # stored energies are only reported at recorded samples
+            stored = _stored_energies(p, f, state.v)
+        if e0 is None:
+            e0, cg_w0 = stored, f["cg_w"]
+
+        total = f["elastic"] + f["damping"]
+        crossing = active & (moment >= p.stop_moment) & (k > 0)
+        if crossing.any():
+            frac = (p.stop_moment - prev_moment) / (moment - prev_moment)
+            frac = np.where(np.isfinite(frac), np.clip(frac, 0.0, 1.0), 1.0)
+            w = frac[:, None]
+            ix = np.flatnonzero(crossing)
+            res.stop["time"][ix] = (t - (1 - frac) * dt)[ix]
+            res.stop["deflection"][ix] = (
+                p.ram_travel[max(k - 1, 0)] + frac * (p.ram_travel[k] - p.ram_travel[max(k - 1, 0)])
+            )[ix]
+            res.stop["moment"][ix] = p.stop_moment[ix]
+            res.stop["restraint_total"][ix] = (prev_total + w * (total - prev_total))[ix]
+            res.stop["restraint_elastic"][ix] = (prev_elastic + w * (f["elastic"] - prev_elastic))[
+                ix
+            ]
+            res.status[ix] = STOPPED
+            active &= ~crossing
+        prev_moment, prev_total, prev_elastic = moment, total, f["elastic"]
+
+        if record:
+            s = k // p.record_every
+            gravity_work = p.gravity * np.sum(p.rig.body_mass * (f["cg_w"] - cg_w0), axis=1)
+            a = active | crossing
+            W = state.work
+            res.deflection[a, s] = p.ram_travel[k]
+            res.ram_force[a, s] = f["ram_force"][a]
+            res.support_force[a, s] = reaction.sum(axis=1)[a]
+            res.axial_force[a, s] = f["axial_force"][a]
+            res.reaction[a, s] = reaction[a]
+            res.arm[a, s] = f["arm"][a]
+            res.moment[a, s] = moment[a]
+            res.angle[a, s] = f["phi"][a]
+            res.elastic[a, s] = f["elastic"][a]
+            res.damping[a, s] = f["damping"][a]
+            d = stored - e0
+            energy = np.empty((n, len(ENERGY_TERMS)))
+            energy[:, E_RAM_WORK] = W[:, WORK_RAM]
+            energy[:, E_GRAVITY_WORK] = gravity_work
+            energy[:, E_RESTRAINT_ELASTIC] = d[:, 0]
+            energy[:, E_SKIN_ELASTIC] = d[:, 1]
+            energy[:, E_SUPPORT_ELASTIC] = d[:, 2]
+            energy[:, E_KINETIC] = d[:, 3]
+            energy[:, E_DAMPING_DISSIPATED] = W[:, WORK_DAMPING]
+            energy[:, E_FRICTION_DISSIPATED] = W[:, WORK_FRICTION]
+            energy[:, E_SUPPORT_DISSIPATED] = W[:, WORK_SUPPORT]
+            energy[:, E_SKIN_DISSIPATED] = W[:, WORK_SKIN]
+            res.energy[a, s] = energy[a]
+        if k == p.n_steps or not active.any():
+            break
+        q1, v1 = new.q, new.v
+        bad = ~(
+            np.all(np.isfinite(q1), axis=1)
+            & np.all(np.isfinite(v1), axis=1)
+            & (np.max(np.abs(q1[:, 3:] - q1[:, 2:-1]), axis=1) < o.max_angle)
+            & (np.max(np.abs(v1[:, 2:]), axis=1) < o.max_rate)
+            & (f["max_pen"] < p.rig.nose_radius)
+        )
+        res.status[active & bad] = DIVERGED
+        active &= ~bad
+        keep = active[:, None]
+        state = State(
+            np.where(keep, q1, state.q),
+            np.where(keep, v1, state.v),
+            new.k,
+            np.where(keep, new.work, state.work),
+        )
+    return res

@@ -3,8 +3,8 @@
 :func:`prepare` resolves a rig, the designs' characteristics and the options
 into a :class:`~pedopt.sim.types.Problem`: the prescribed impactor motion, the
 static equilibrium the specimen starts from, and the tables both engines read.
-:func:`simulate` runs it on the compiled kernel (:mod:`pedopt.sim.kernel`) or
-the numpy reference (:mod:`pedopt.sim.numpy_engine`); the two agree to 1e-9.
+:func:`simulate` hands it to the ``run`` of the compiled kernel (:mod:`pedopt.sim.kernel`)
+or of the numpy reference (:mod:`pedopt.sim.numpy_engine`); the two agree to 1e-9.
 
 The segment moment is measured as in the experiments: a support reaction times
 the current (dynamic) axial distance from that support to the nearest nose.
@@ -15,25 +15,15 @@ from __future__ import annotations
 import numpy as np
 
 from pedopt.model.space import Characteristics
-from pedopt.sim import forces
-from pedopt.sim.numpy_engine import (
-    N_DISSIPATION,
-    State,
-    cross,
-    pose,
-    rotate,
-    step,
-)
+from pedopt.sim import forces, numpy_engine
+from pedopt.sim.numpy_engine import cross, pose, rotate
 from pedopt.sim.rig import Rig
 from pedopt.sim.types import (
-    DIVERGED,
     ENERGY_TERMS,
     MOMENT_SUPPORTS,
-    STOPPED,
     Problem,
     SimOptions,
     SimulationResult,
-    segment_moment,
 )
 
 
@@ -304,110 +294,6 @@ def allocate(p: Problem, filled: bool = True) -> SimulationResult:
     )
 
 
-def _stored_energies(p: Problem, f: dict[str, np.ndarray], v: np.ndarray) -> np.ndarray:
-    """(N, 4) restraint elastic, skin elastic, support elastic and kinetic energy."""
-    K = p.r_xs.shape[2]
-    xs_t, ys_t = np.moveaxis(p.r_xs, 2, 0), np.moveaxis(p.r_ys, 2, 0)
-    kinetic = 0.5 * np.einsum("ni,nij,nj->n", v, f["mass_matrix"], v)
-    restraint = forces.pwl_odd_energy(f["phi"], xs_t, ys_t, K).sum(axis=1)
-    return np.column_stack([restraint, f["skin_energy"], f["support_energy"], kinetic])
-
-
-def _run_numpy(p: Problem) -> SimulationResult:
-    res = allocate(p)
-    o = p.options
-    n = p.n_designs
-    dt = o.dt
-    state = State(p.q0.copy(), np.zeros_like(p.q0), 0, np.zeros((n, N_DISSIPATION)))
-    active = np.ones(n, dtype=bool)
-    prev_moment = np.full(n, -np.inf)
-    prev_total = prev_elastic = np.zeros((n, p.n_bodies - 1))
-    e0 = cg_w0 = tare = None
-    for k in range(p.n_steps + 1):
-        t = k * dt
-        new, f = step(p, state)
-        if k == 0:
-            tare = f["reaction"].copy() if o.tare_load_cells else np.zeros_like(f["reaction"])
-        reaction = f["reaction"] - tare
-        moment = segment_moment(reaction, f["arm"], p.moment_support)
-        record = k % p.record_every == 0
-        if record:  # stored energies are only reported at recorded samples
-            stored = _stored_energies(p, f, state.v)
-        if e0 is None:
-            e0, cg_w0 = stored, f["cg_w"]
-
-        total = f["elastic"] + f["damping"]
-        crossing = active & (moment >= p.stop_moment) & (k > 0)
-        if crossing.any():
-            frac = (p.stop_moment - prev_moment) / (moment - prev_moment)
-            frac = np.where(np.isfinite(frac), np.clip(frac, 0.0, 1.0), 1.0)
-            w = frac[:, None]
-            ix = np.flatnonzero(crossing)
-            res.stop["time"][ix] = (t - (1 - frac) * dt)[ix]
-            res.stop["deflection"][ix] = (
-                p.ram_travel[max(k - 1, 0)] + frac * (p.ram_travel[k] - p.ram_travel[max(k - 1, 0)])
-            )[ix]
-            res.stop["moment"][ix] = p.stop_moment[ix]
-            res.stop["restraint_total"][ix] = (prev_total + w * (total - prev_total))[ix]
-            res.stop["restraint_elastic"][ix] = (prev_elastic + w * (f["elastic"] - prev_elastic))[
-                ix
-            ]
-            res.status[ix] = STOPPED
-            active &= ~crossing
-        prev_moment, prev_total, prev_elastic = moment, total, f["elastic"]
-
-        if record:
-            s = k // p.record_every
-            gravity_work = p.gravity * np.sum(p.rig.body_mass * (f["cg_w"] - cg_w0), axis=1)
-            a = active | crossing
-            W = state.work
-            res.deflection[a, s] = p.ram_travel[k]
-            res.ram_force[a, s] = f["ram_force"][a]
-            res.support_force[a, s] = reaction.sum(axis=1)[a]
-            res.axial_force[a, s] = f["axial_force"][a]
-            res.reaction[a, s] = reaction[a]
-            res.arm[a, s] = f["arm"][a]
-            res.moment[a, s] = moment[a]
-            res.angle[a, s] = f["phi"][a]
-            res.elastic[a, s] = f["elastic"][a]
-            res.damping[a, s] = f["damping"][a]
-            d = stored - e0
-            res.energy[a, s] = np.column_stack(
-                [
-                    W[:, 0],
-                    gravity_work,
-                    d[:, 0],
-                    d[:, 1],
-                    d[:, 2],
-                    d[:, 3],
-                    W[:, 1],
-                    W[:, 2],
-                    W[:, 3],
-                    W[:, 4],
-                ]
-            )[a]
-        if k == p.n_steps or not active.any():
-            break
-        q1, v1 = new.q, new.v
-        bad = ~(
-            np.all(np.isfinite(q1), axis=1)
-            & np.all(np.isfinite(v1), axis=1)
-            & (np.max(np.abs(q1[:, 3:] - q1[:, 2:-1]), axis=1) < o.max_angle)
-            & (np.max(np.abs(v1[:, 2:]), axis=1) < o.max_rate)
-            & (f["max_pen"] < p.rig.nose_radius)
-        )
-        res.status[active & bad] = DIVERGED
-        active &= ~bad
-        keep = active[:, None]
-        state = State(
-            np.where(keep, q1, state.q),
-            np.where(keep, v1, state.v),
-            new.k,
-            np.where(keep, new.work, state.work),
-        )
-    return res
-
-
 def simulate(rig: Rig, chars: Characteristics, options: SimOptions) -> SimulationResult:
     """Simulate every design in ``chars`` on ``rig``; no Python loop over designs."""
     problem = prepare(rig, chars, options)
@@ -421,10 +307,7 @@ def simulate(rig: Rig, chars: Characteristics, options: SimOptions) -> Simulatio
 
         res = kernel.run(problem, allocate(problem, filled=False))
     else:
-        # A design whose numbers overflow is flagged DIVERGED by the finiteness checks (as
-        # in the kernel); its floating-point warnings must not abort the batch (-W error).
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            res = _run_numpy(problem)
+        res = numpy_engine.run(problem, allocate(problem))
     res.force_channel = rig.spec.force_channel
     return res
 

@@ -34,6 +34,23 @@ ENERGY_TERMS = (
 """Energy bookkeeping, J since t = 0: the first two are work done on the specimen, the
 rest where it went; their balance is a verification test."""
 ENERGY_INPUTS = ("ram_work", "gravity_work")
+# Columns of SimulationResult.energy, E_ and the term's name (both engines write by these).
+(
+    E_RAM_WORK,
+    E_GRAVITY_WORK,
+    E_RESTRAINT_ELASTIC,
+    E_SKIN_ELASTIC,
+    E_SUPPORT_ELASTIC,
+    E_KINETIC,
+    E_DAMPING_DISSIPATED,
+    E_FRICTION_DISSIPATED,
+    E_SUPPORT_DISSIPATED,
+    E_SKIN_DISSIPATED,
+) = range(len(ENERGY_TERMS))
+# Slots of both engines' accumulated work (J): the ram's work on the specimen, then what
+# the restraint damping, the support friction, the supports' damping and the skin dissipated.
+WORK_RAM, WORK_DAMPING, WORK_FRICTION, WORK_SUPPORT, WORK_SKIN = range(5)
+WORK_SIZE = 5
 MOMENT_SUPPORTS = {"proximal": 0, "distal": 1, "mean": 2}
 
 
