@@ -117,6 +117,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         "one design alone leaves the last facet of each facet chunk out of the contact sums",
     ),
     Mutation(
+        "kernel_roller_loaded_at_axle",
+        "pedopt/sim/kernel_supports.py",
+        "lw = rw + roller_radius if at_contact[j] else rw",
+        "lw = rw",
+        ("tests/test_simulator.py::test_numba_equals_numpy",),
+        "the kernel loads a sliding roller at its axle instead of its contact point",
+    ),
+    Mutation(
+        "kernel_chain_drops_a_centripetal_term",
+        "pedopt/sim/kernel_chain.py",
+        "fu = m[b] * (w2 * rcg[b, 0, w] + sa[w])",
+        "fu = m[b] * sa[w]",
+        ("tests/test_simulator.py::test_numba_equals_numpy",),
+        "the kernel leaves out each body's own centripetal force along u",
+    ),
+    Mutation(
         "select_weighted_sum",
         "pedopt/optimise/select.py",
         "score = np.max(Fn * np.asarray(weights), axis=1)",

@@ -50,14 +50,19 @@ from pedopt.sim.kernel_contact import (
     F_MAX_PEN,
     F_RAM_W,
     TABLE_SLOTS,
-    _contact,
-    _follow_window,
+    _contact_start,
+    _energies,
+    _facets,
     _grip,
+    _load_body,
     _skin_work,
+    _unload_body,
+    _window,
+    _window_moved,
     _window_state,
     _workspace,
 )
-from pedopt.sim.kernel_supports import _rollers, _support_energies, _support_work, _supports
+from pedopt.sim.kernel_supports import _support_energies, _support_work, _supports
 from pedopt.sim.types import (
     DIVERGED,
     E_DAMPING_DISSIPATED,
@@ -449,9 +454,6 @@ def _block(
     sx = np.empty(W)
     # the facet window, and the facets of a one-lane block padded by a chunk
     reach, win, fpad, chunk, ref, ref_ram = _window_state(facet_local, facet_range, facet_area, W)
-    supports = _rollers(
-        support_body, support_local, plate_w, friction, at_contact, k_axial, c_axial, gap_axial
-    )
     mtot = tail[0] + m[0]
     last = 0
     for step in range(n_steps + 1):
@@ -469,53 +471,53 @@ def _block(
         # ---------------------------------------------------------- inertia, gravity
         _body_loads(bf, bt, wsum, m, v, links, rcg, parent, gravity, sa, sb, sc, W)
         # ---------------------------------------------------------- the facet window
-        _follow_window(
-            step,
-            q,
-            cs,
-            sn,
-            parent,
-            ram_w,
-            facet_local,
-            facet_range,
-            nose_u,
-            radius,
-            active,
-            win,
-            ref,
-            ref_ram,
-            reach,
-            W,
-        )
+        if _window_moved(step, q, parent, ram_w, active, ref, ref_ram, reach, W):
+            _window(
+                q,
+                cs,
+                sn,
+                parent,
+                ram_w,
+                facet_local,
+                facet_range,
+                nose_u,
+                radius,
+                active,
+                win,
+                ref,
+                ref_ram,
+                W,
+            )
         # ---------------------------------------------------------- facet contact
-        _contact(
-            fw,
-            W,
-            tslots,
-            mode,
-            record,
-            cs,
-            sn,
-            parent,
-            pv,
-            v,
-            win,
-            facet_local,
-            facet_area,
-            nose_u,
-            radius,
-            ram_v,
-            mu_contact,
-            v_reg,
-            fpad,
-            chunk,
-            touched,
-            bf,
-            bt,
-            ram_force,
-            axial_force,
-            excess,
-        )
+        _contact_start(fw, touched, ram_force, axial_force, W)
+        for b in range(nb):
+            _load_body(fw, b, cs, sn, parent, pv, v, W)
+            lo = win[b, 0]
+            hi = win[b, 1]
+            if hi > lo:
+                for kn in range(nk):
+                    _facets(
+                        fw,
+                        W,
+                        tslots,
+                        mode,
+                        facet_local,
+                        facet_area,
+                        lo,
+                        hi,
+                        nose_u[kn],
+                        radius,
+                        ram_v,
+                        mu_contact,
+                        v_reg,
+                        fpad,
+                        chunk,
+                        touched,
+                        kn,
+                    )
+                if record:
+                    _energies(fw, W, tslots, facet_local, facet_area, lo, hi, nose_u, radius)
+            _unload_body(fw, b, bf, bt, ram_force, axial_force, excess, W)
         _grip(
             fw,
             record,
@@ -545,14 +547,17 @@ def _block(
             parent,
             pv,
             v,
-            supports,
+            support_body,
+            support_local,
             nose_u,
+            plate_w,
+            friction,
+            at_contact,
+            k_axial,
+            c_axial,
+            gap_axial,
             lane_axle0,
-            roller_radius,
-            k_normal,
-            c_normal,
-            bilateral,
-            v_reg,
+            (roller_radius, k_normal, c_normal, bilateral, v_reg),
             s_r,
             s_lw,
             s_fric,
@@ -567,7 +572,9 @@ def _block(
             W,
         )
         if record:
-            _support_energies(support_energy, supports, s_depth, s_x, k_normal, bilateral, W)
+            _support_energies(
+                support_energy, s_depth, s_x, k_normal, bilateral, k_axial, c_axial, gap_axial, W
+            )
         # ---------------------------------------------------------- generalised forces
         _generalised_forces(gen, bf, bt, links, sa, sb, W)
         _restraints(
@@ -695,7 +702,7 @@ def _block(
         for w in range(W):
             work[WORK_RAM, w] += dt * ram_force[w] * ram_v
         _damping_work(work, dm, vn, dt, W)
-        _support_work(work, pvn, vn, supports, s_lw, s_fric, s_r, s_nex, s_aex, dt, W)
+        _support_work(work, pvn, vn, support_body, s_lw, s_fric, s_r, s_nex, s_aex, dt, W)
         _skin_work(work, pvn, vn, excess, grip_body, g_r, g_ex, ram_v, dt, sa, W)
         # take the step in each lane that stayed sane; flag and freeze the others
         for w in range(W):

@@ -7,7 +7,9 @@ designs through its time loop, and :func:`~pedopt.sim.kernel.run`),
 :mod:`pedopt.sim.kernel_supports` (the two rollers). The step's pieces are compiled with
 ``inline="always"``: numba pastes them into the driver's block before typing it, so the
 block compiles to the code it was as one function (same arithmetic in the same order,
-the lane count still a compile-time constant for one design).
+the lane count still a compile-time constant for one design). A pasted piece calls no
+compiled function of its own (the facet passes are called from the block): an array it
+takes is a new reference, and one kept alive across a call costs a reference count a step.
 
 numba compiles the force laws of :mod:`pedopt.sim.forces` from the same source the numpy
 engine uses (piecewise-linear tables through their segment functions). Without numba the

@@ -311,9 +311,13 @@ def _facets(
     v_reg,
     fpad,
     chunk,
+    touched,
+    kn,
 ):
     """:func:`_facet_pass` compiled for the block's lane count and mode (0 or 1); one
-    lane runs :func:`_facet_pass_one`."""
+    lane runs :func:`_facet_pass_one`. ``touched[kn]`` notes the lanes the nose touched."""
+    for w in range(W):
+        fw[F_TOUCH * W + w] = 0.0
     if W == LANES:
         if mode == 0:
             _facet_pass(
@@ -351,6 +355,8 @@ def _facets(
         _facet_pass_one(fw, tslots, (), fpad, chunk, lo, hi, nose, radius, ram_v, mu, v_reg)
     else:
         _facet_pass_one(fw, tslots, (0,), fpad, chunk, lo, hi, nose, radius, ram_v, mu, v_reg)
+    for w in range(W):
+        touched[kn, w] = touched[kn, w] | (fw[F_TOUCH * W + w] != 0.0)
 
 
 @_jit
@@ -470,26 +476,9 @@ def _window_state(facet_local, facet_range, facet_area, W):
 
 
 @_inline
-def _follow_window(
-    step,
-    q,
-    cs,
-    sn,
-    parent,
-    ram_w,
-    facet_local,
-    facet_range,
-    nose_u,
-    radius,
-    active,
-    win,
-    ref,
-    ref_ram,
-    reach,
-    W,
-):
-    """Rebuild the facet window when the bodies may have moved a facet into reach."""
-    nb = cs.shape[0]
+def _window_moved(step, q, parent, ram_w, active, ref, ref_ram, reach, W):
+    """True when the facet window must be rebuilt (see below)."""
+    nb = reach.shape[0]
     half_margin = 0.5 * WINDOW_MARGIN
     # A facet left out is, in every active lane and for every nose, at least
     # radius + margin beside it, or more than margin above its axis and radius +
@@ -507,58 +496,16 @@ def _follow_window(
                 + abs(ram_w[w] - ref_ram[w])
             )
             rebuild = rebuild | (active[w] & (not moved <= half_margin))
-    if rebuild:
-        _window(
-            q,
-            cs,
-            sn,
-            parent,
-            ram_w,
-            facet_local,
-            facet_range,
-            nose_u,
-            radius,
-            active,
-            win,
-            ref,
-            ref_ram,
-            W,
-        )
+    return rebuild
+
+
+# The step's pieces: the block loads each body, calls _facets for each nose, unloads it.
 
 
 @_inline
-def _contact(
-    fw,
-    W,
-    tslots,
-    mode,
-    record,
-    cs,
-    sn,
-    parent,
-    pv,
-    v,
-    win,
-    facet_local,
-    facet_area,
-    nose_u,
-    radius,
-    ram_v,
-    mu_contact,
-    v_reg,
-    fpad,
-    chunk,
-    touched,
-    bf,
-    bt,
-    ram_force,
-    axial_force,
-    excess,
-):
-    """Every body's facets against every nose: the loads on the bodies, the ram's force,
-    the dissipative excess per body and whether each nose touched."""
-    nb = cs.shape[0]
-    nk = nose_u.shape[0]
+def _contact_start(fw, touched, ram_force, axial_force, W):
+    """Clear the step's contact sums and touches."""
+    nk = touched.shape[0]
     # with two noses a body's facets meet the first nose, then the second
     for w in range(W):
         fw[F_MAX_PEN * W + w] = -math.inf
@@ -568,59 +515,41 @@ def _contact(
     for kn in range(nk):
         for w in range(W):
             touched[kn, w] = False
-    for b in range(nb):
-        for w in range(W):
-            fw[F_COS * W + w] = cs[b, w]
-            fw[F_SIN * W + w] = sn[b, w]
-            fw[F_PU * W + w] = parent[b, 0, w]
-            fw[F_PW * W + w] = parent[b, 1, w]
-            fw[F_VU * W + w] = pv[b, 0, w]
-            fw[F_VW * W + w] = pv[b, 1, w]
-            fw[F_OMEGA * W + w] = v[2 + b, w]
-            fw[F_FORCE_U * W + w] = 0.0
-            fw[F_FORCE_W * W + w] = 0.0
-            fw[F_TORQUE * W + w] = 0.0
-            fw[F_EXCESS_U * W + w] = 0.0
-            fw[F_EXCESS_W * W + w] = 0.0
-            fw[F_EXCESS_T * W + w] = 0.0
-        lo = win[b, 0]
-        hi = win[b, 1]
-        if hi > lo:
-            for kn in range(nk):
-                for w in range(W):
-                    fw[F_TOUCH * W + w] = 0.0
-                _facets(
-                    fw,
-                    W,
-                    tslots,
-                    mode,
-                    facet_local,
-                    facet_area,
-                    lo,
-                    hi,
-                    nose_u[kn],
-                    radius,
-                    ram_v,
-                    mu_contact,
-                    v_reg,
-                    fpad,
-                    chunk,
-                )
-                for w in range(W):
-                    touched[kn, w] = touched[kn, w] | (fw[F_TOUCH * W + w] != 0.0)
-            if record:
-                _energies(fw, W, tslots, facet_local, facet_area, lo, hi, nose_u, radius)
-        for w in range(W):
-            fu = fw[F_FORCE_U * W + w]
-            fv = fw[F_FORCE_W * W + w]
-            bf[b, 0, w] += fu
-            bf[b, 1, w] += fv
-            bt[b, w] += fw[F_TORQUE * W + w]
-            ram_force[w] += fv
-            axial_force[w] += fu
-            excess[b, 0, w] = fw[F_EXCESS_U * W + w]
-            excess[b, 1, w] = fw[F_EXCESS_W * W + w]
-            excess[b, 2, w] = fw[F_EXCESS_T * W + w]
+
+
+@_inline
+def _load_body(fw, b, cs, sn, parent, pv, v, W):
+    """Body b into the facet workspace (trig, parent point and velocity), its sums cleared."""
+    for w in range(W):
+        fw[F_COS * W + w] = cs[b, w]
+        fw[F_SIN * W + w] = sn[b, w]
+        fw[F_PU * W + w] = parent[b, 0, w]
+        fw[F_PW * W + w] = parent[b, 1, w]
+        fw[F_VU * W + w] = pv[b, 0, w]
+        fw[F_VW * W + w] = pv[b, 1, w]
+        fw[F_OMEGA * W + w] = v[2 + b, w]
+        fw[F_FORCE_U * W + w] = 0.0
+        fw[F_FORCE_W * W + w] = 0.0
+        fw[F_TORQUE * W + w] = 0.0
+        fw[F_EXCESS_U * W + w] = 0.0
+        fw[F_EXCESS_W * W + w] = 0.0
+        fw[F_EXCESS_T * W + w] = 0.0
+
+
+@_inline
+def _unload_body(fw, b, bf, bt, ram_force, axial_force, excess, W):
+    """Body b's contact sums onto its loads, the ram's force and its dissipative excess."""
+    for w in range(W):
+        fu = fw[F_FORCE_U * W + w]
+        fv = fw[F_FORCE_W * W + w]
+        bf[b, 0, w] += fu
+        bf[b, 1, w] += fv
+        bt[b, w] += fw[F_TORQUE * W + w]
+        ram_force[w] += fv
+        axial_force[w] += fu
+        excess[b, 0, w] = fw[F_EXCESS_U * W + w]
+        excess[b, 1, w] = fw[F_EXCESS_W * W + w]
+        excess[b, 2, w] = fw[F_EXCESS_T * W + w]
 
 
 @_inline

@@ -23,38 +23,23 @@ ensure_fresh_cache(__file__)
 
 
 @_inline
-def _rollers(
-    support_body, support_local, plate_w, friction, at_contact, k_axial, c_axial, gap_axial
-):
-    """The rig's rollers as one tuple: Python passes a call of more than 30 arguments as
-    ``*args``, which numba cannot inline."""
-    return (
-        support_body,
-        support_local,
-        plate_w,
-        friction,
-        at_contact,
-        k_axial,
-        c_axial,
-        gap_axial,
-    )
-
-
-@_inline
 def _supports(
     cs,
     sn,
     parent,
     pv,
     v,
-    rollers,
+    support_body,
+    support_local,
     nose_u,
+    plate_w,
+    friction,
+    at_contact,
+    k_axial,
+    c_axial,
+    gap_axial,
     lane_axle0,
-    roller_radius,
-    k_normal,
-    c_normal,
-    bilateral,
-    v_reg,
+    constants,
     s_r,
     s_lw,
     s_fric,
@@ -70,11 +55,10 @@ def _supports(
 ):
     """Both rollers' loads on their bodies, their reactions and moment arms.
 
-    ``rollers`` is the rig's description of them, as :func:`_rollers` packs it.
+    ``constants`` is (roller_radius, k_normal, c_normal, bilateral, v_reg): one argument, as
+    Python passes a call of more than 30 arguments as ``*args``, which numba cannot inline.
     """
-    support_body, support_local, plate_w, friction, at_contact, k_axial, c_axial, gap_axial = (
-        rollers
-    )
+    roller_radius, k_normal, c_normal, bilateral, v_reg = constants
     nk = nose_u.shape[0]
     for j in range(2):
         b = support_body[j]
@@ -111,9 +95,10 @@ def _supports(
 
 
 @_inline
-def _support_energies(support_energy, rollers, s_depth, s_x, k_normal, bilateral, W):
+def _support_energies(
+    support_energy, s_depth, s_x, k_normal, bilateral, k_axial, c_axial, gap_axial, W
+):
     """The supports' elastic energy (plates and axial springs)."""
-    k_axial, c_axial, gap_axial = rollers[5], rollers[6], rollers[7]
     for w in range(W):
         support_energy[w] = 0.0
     for j in range(2):
@@ -125,9 +110,8 @@ def _support_energies(support_energy, rollers, s_depth, s_x, k_normal, bilateral
 
 
 @_inline
-def _support_work(work, pvn, vn, rollers, s_lw, s_fric, s_r, s_nex, s_aex, dt, W):
+def _support_work(work, pvn, vn, support_body, s_lw, s_fric, s_r, s_nex, s_aex, dt, W):
     """The supports' friction and dissipated work over the step."""
-    support_body = rollers[0]
     for j in range(2):
         b = support_body[j]
         for w in range(W):
