@@ -477,7 +477,7 @@ def _window_state(facet_local, facet_range, facet_area, W):
 
 @_inline
 def _window_moved(step, q, parent, ram_w, active, ref, ref_ram, reach, W):
-    """True when the facet window must be rebuilt (see below)."""
+    """True when the facet window must be rebuilt: a body may have moved a facet into reach."""
     nb = reach.shape[0]
     half_margin = 0.5 * WINDOW_MARGIN
     # A facet left out is, in every active lane and for every nose, at least
