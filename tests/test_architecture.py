@@ -150,3 +150,71 @@ def test_no_test_reads_the_wall_clock_to_judge_speed():
             ):
                 found.append(f"{path.name}:{node.lineno} time.{node.func.attr}()")
     assert not found, found
+
+
+def _reach(g: dict[str, set[str]], start: str) -> set[str]:
+    """Every module ``start`` depends on, transitively."""
+    seen: set[str] = set()
+    todo = [start]
+    while todo:
+        for dep in g[todo.pop()] - seen:
+            seen.add(dep)
+            todo.append(dep)
+    return seen
+
+
+def test_the_run_directory_does_not_reach_up_into_the_optimiser():
+    """The optimiser writes runs and later stages read them: rundir sits below both, with the
+    settings it reads back (run_settings) below it."""
+    g = graph()
+    assert {m for m in g["pedopt.rundir"] if m.startswith("pedopt.optimise")} == set()
+    assert "pedopt.run_settings" in g["pedopt.rundir"]
+    above = ("pedopt.optimise", "pedopt.rundir", "pedopt.study", "pedopt.report")
+    assert {m for m in _reach(g, "pedopt.run_settings") if m.startswith(above)} == set()
+
+
+def test_the_report_is_the_top_floor():
+    """Only commands render the report; an analysis returns its results to them."""
+    g = graph()
+    importers = {m for m, deps in g.items() if "pedopt.report" in deps}
+    assert importers and all(m.startswith("pedopt.cli") for m in importers), importers
+
+
+def test_each_engine_owns_its_time_loop_and_simulate_only_dispatches():
+    """simulate.py prepares a problem and hands it to ``kernel.run`` or ``numpy_engine.run``,
+    the same call for both; neither time loop lives in it."""
+    import inspect
+
+    from pedopt.sim import kernel, numpy_engine
+
+    assert inspect.signature(kernel.run) == inspect.signature(numpy_engine.run)
+    tree = ast.parse((PKG / "sim" / "simulate.py").read_text())
+    loops = [
+        ast.unparse(node.iter if isinstance(node, ast.For) else node.test)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.For | ast.While) and "n_steps" in ast.unparse(node)
+    ]
+    assert loops == [], loops
+
+
+def test_the_simulator_slots_are_named_once_in_types():
+    """Both engines write the energy columns and the work slots by the names of types.py;
+    no other module of the simulator defines its own."""
+    from pedopt.sim import types
+
+    for i, term in enumerate(types.ENERGY_TERMS):
+        assert getattr(types, f"E_{term.upper()}") == i, term
+    slots = ("WORK_RAM", "WORK_DAMPING", "WORK_FRICTION", "WORK_SUPPORT", "WORK_SKIN")
+    assert sorted(getattr(types, s) for s in slots) == list(range(types.WORK_SIZE))
+    for path in (PKG / "sim").glob("*.py"):
+        if path.name == "types.py":
+            continue
+        defined = {
+            target.id
+            for node in ast.walk(ast.parse(path.read_text()))
+            if isinstance(node, ast.Assign)
+            for t in node.targets
+            for target in ([t] if isinstance(t, ast.Name) else getattr(t, "elts", []))
+            if isinstance(target, ast.Name)
+        }
+        assert not {n for n in defined if n.startswith(("WORK_", "E_"))}, path.name
