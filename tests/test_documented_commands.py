@@ -991,7 +991,7 @@ def test_compile_notice_appears_only_without_a_cached_kernel(tmp_path, monkeypat
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         common.announce_compile("auto")
-    assert err.getvalue() == "pedopt: compiling the simulator (first run only, ~20 s)…\n"
+    assert err.getvalue() == "pedopt: compiling the simulator (first run only, about a minute)…\n"
 
 
 def test_make_says_it_is_installing(tmp_path):

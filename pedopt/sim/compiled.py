@@ -8,7 +8,7 @@ module only looks at numba's cache index; it compiles and runs nothing.
 
 from __future__ import annotations
 
-COMPILE_NOTICE = "compiling the simulator (first run only, ~20 s)…"
+COMPILE_NOTICE = "compiling the simulator (first run only, about a minute)…"
 
 
 def _entry_points() -> list:
