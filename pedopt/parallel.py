@@ -114,7 +114,6 @@ def parse_scheduler(text: str) -> SchedulerSpec:
                 f"scheduler = {text!r}: {n!r} is not a worker count; expected 'local:N' "
                 "with N a positive integer, e.g. 'local:2'"
             )
-        check_worker_count(int(n), f"scheduler = {text!r}: workers")
         return SchedulerSpec(text, workers=int(n))
     if text.startswith("tcp://"):
         parts = urlsplit(text)
@@ -189,6 +188,8 @@ def check_backend(
     if scheduler is None:
         return None
     spec = parse_scheduler(scheduler)
+    if spec.workers is not None:
+        check_worker_count(spec.workers, f"scheduler = {scheduler!r}: workers")
     if jobs != 1:
         raise UserError(
             f"jobs = {jobs} with scheduler = {scheduler!r}: give one or the other "

@@ -716,7 +716,13 @@ def _run(case: Case, paths: dict[str, Path]) -> Result:
         return pedopt(case.words(values(paths)))
 
 
-@pytest.mark.parametrize("name", list(CASES))
+SLOW = ("uncertainty", "uncertainty --resume", "uncertainty --reuse")
+"""Whole uncertainty analyses (a minute or more each): run by make test-all."""
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW else n for n in CASES]
+)
 def test_documented_command(name: str, paths: dict[str, Path], shared: dict[str, Result]) -> None:
     case = CASES[name]
     result = shared[name] if name in shared else _run(case, paths)

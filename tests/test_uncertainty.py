@@ -544,6 +544,7 @@ def cli_quick(quick_leg, tmp_path_factory) -> tuple[Path, subprocess.CompletedPr
     return run_dir, proc
 
 
+@pytest.mark.slow  # a whole quick analysis on the command line (a minute)
 def test_quick_profile_writes_every_output(cli_quick):
     """Speed is pedopt bench's business; this checks what the command writes."""
     run_dir, proc = cli_quick
@@ -588,6 +589,7 @@ def test_quick_profile_writes_every_output(cli_quick):
     assert "stage 1/8" in proc.stderr  # progress lines also off a terminal
 
 
+@pytest.mark.slow  # a whole quick analysis on the command line (a minute)
 def test_an_interrupted_analysis_resumes_to_the_same_tables(cli_quick, quick_leg, tmp_path):
     """Killed inside the walk, inside a Sobol' region, inside a seed calibration and after a
     stage; resumed each time; the tables equal the uninterrupted command line's (which also
@@ -633,6 +635,7 @@ def test_an_interrupted_analysis_resumes_to_the_same_tables(cli_quick, quick_leg
         pd.testing.assert_frame_equal(got[name], want[name], check_exact=True, obj=name)
 
 
+@pytest.mark.slow  # a whole quick analysis on the command line (a minute)
 def test_existing_analysis_needs_resume_and_the_same_settings(cli_quick):
     run_dir = cli_quick[0]
     with pytest.raises(FileExistsError, match="pass --resume"):
@@ -748,6 +751,7 @@ def test_a_segment_without_a_stated_risk_scatter_is_refused_before_any_work():
         check_segment("femur")
 
 
+@pytest.mark.slow  # two interrupted analyses (about 40 s)
 @pytest.mark.parametrize("where", ["stage 4/8", "seed 2/3"])
 def test_ctrl_c_ends_in_one_line_with_the_resume_command(quick_leg, tmp_path, where):
     """A real SIGINT, in a stage of the analysis and inside a seed calibration."""
