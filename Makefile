@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNARGS ?=
 
-.PHONY: venv test test-all docs lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh bench clean
+.PHONY: venv test test-all docs lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh impact bench clean
 
 venv: $(STAMP)
 
@@ -77,6 +77,18 @@ _uncertainty:
 	fi; \
 	resume=""; if [ -f "$$run/uncertainty/config.json" ]; then resume="--resume"; fi; \
 	$(BIN)/python -m pedopt uncertainty "$$run" $$resume $(UNCARGS)
+
+# The calibrated limb struck by the shipped sedan (pedopt impact): the default leg and thigh
+# runs are made first when absent (resumed when a config.toml has no manifest.json yet).
+impact: $(STAMP)
+	@set -e; for seg in leg thigh; do \
+	  run="runs/$$seg-default"; \
+	  if [ ! -f "$$run/manifest.json" ]; then \
+	    if [ -f "$$run/config.toml" ]; then $(BIN)/python -m pedopt optimise $$seg --resume "$$run"; \
+	    else $(BIN)/python -m pedopt optimise $$seg --out "$$run"; fi; \
+	  fi; \
+	done; \
+	$(BIN)/python -m pedopt impact --leg runs/leg-default --thigh runs/thigh-default --out runs/impact
 
 bench: $(STAMP)
 	$(BIN)/pedopt bench --all
