@@ -6,7 +6,8 @@ Two formats of the same content (``pedopt export RUN_DIR --format json|madymo``)
     unit-labelled tables, validated by ``pedopt/data/export.schema.json``: each Cardan
     restraint's loading function mirrored through the origin, its damping coefficient and
     the full-scale rate-limited damping law as a table, the skin stress-penetration table,
-    the injury thresholds and the provenance of the run.
+    the injury thresholds, the resolved segment model (``SegmentModel.to_dict``: sections,
+    joints, contact surface, in SI units) and the provenance of the run.
 ``madymo``
     an XML file of ``FUNCTION.XY`` elements (one ``TABLE TYPE="XY_PAIR"`` each) with the
     same tables, named ``<segment>_<restraint>_restraint_load``,
@@ -295,6 +296,8 @@ def build_export(
             "extrapolation": "linear beyond the last point (last slope continued)",
         },
         "injury_thresholds": injury_thresholds(run, eval_id),
+        # the resolved model (sections, joints, surface): a full-scale model needs no file
+        "model": run.study.model.to_dict(),
         "provenance": {
             "run_dir": str(run.dir.resolve()),
             "config_sha256": hashlib.sha256(config_path.read_bytes()).hexdigest(),

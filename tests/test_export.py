@@ -40,9 +40,16 @@ def test_json_export_validates_against_the_shipped_schema(leg_run, leg_json):
     manifest = json.loads((leg_run / "manifest.json").read_text())
     assert prov["git_revision"] == manifest["git_revision"]
     assert any("reconstructed" in w for w in leg_json["warnings"])
+    # the resolved model the run calibrated, so a full-scale model needs no model file
+    run = rundir.open_run(leg_run)
+    assert leg_json["model"] == json.loads(json.dumps(run.study.model.to_dict()))
     # A broken export is refused by the schema (the schema is not vacuous).
     broken = json.loads(json.dumps(leg_json))
     broken["restraints"]["mid"]["damping"]["rate_rad_s"] = "fast"
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(broken, schema, cls=jsonschema.Draft202012Validator)
+    broken = json.loads(json.dumps(leg_json))
+    broken["model"]["bodies"][0]["cg_m"] = [0.0, 0.0]
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(broken, schema, cls=jsonschema.Draft202012Validator)
 

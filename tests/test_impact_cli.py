@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from dataclasses import replace
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -99,3 +102,35 @@ def test_the_export_is_read_as_it_is_written():
         assert np.array_equal(getattr(back, name), getattr(t4, name)), name
     assert np.array_equal(back.injury_Nm, t4.injury_Nm, equal_nan=True)
     assert back.labels == ("7",)
+
+
+def test_an_exports_model_is_rebuilt_as_it_was_resolved():
+    from pedopt.impact.model import segment_from_export
+    from pedopt.model.segment import load_segment
+
+    for segment in ("leg", "thigh"):
+        model = load_segment(segment)
+        back = segment_from_export(json.loads(json.dumps(model.to_dict())))
+        assert back.to_dict() == json.loads(json.dumps(model.to_dict())), segment
+
+
+def test_the_strike_uses_the_exports_model_not_a_model_file(monkeypatch):
+    """A limb carrying its export's model is struck without any model file being read."""
+    from pedopt.impact.files import load_pedestrian
+    from pedopt.impact.model import segment_from_export
+    from pedopt.model.segment import load_segment
+
+    models = {s: json.loads(json.dumps(load_segment(s).to_dict())) for s in ("leg", "thigh")}
+    models["leg"]["bodies"][0]["mass_kg"] *= 1.5  # a model no shipped file holds
+    thigh, leg = (
+        replace(limb(s), model=segment_from_export(models[s]), model_file="/nonexistent.toml")
+        for s in ("thigh", "leg")
+    )
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a model file was read although the export holds the model")
+
+    monkeypatch.setattr(strike, "load_segment", refuse)
+    m, _ = strike.prepare(load_pedestrian(), thigh, leg, None)
+    assert m.mass[5] == pytest.approx(models["leg"]["bodies"][0]["mass_kg"])
+    assert m.mass[1] == pytest.approx(models["thigh"]["bodies"][0]["mass_kg"])

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pedopt.impact.files import Pedestrian, Vehicle
-from pedopt.model.segment import SegmentModel
+from pedopt.model.segment import Joint, Section, SegmentModel, Skin, Surface
 from pedopt.sim.forces import pwl, pwl_slopes
 
 HIP, KNEE, ANKLE = 0, 4, 8
@@ -64,6 +65,67 @@ class LimbDesigns:
     labels: tuple[str, ...]  # one per design (eval id, or "table4")
     source: str
     model_file: str | None = None  # the model file the calibration used (None: shipped)
+    model: SegmentModel | None = None  # the export's resolved model (None: read model_file)
+
+
+def segment_from_export(d: dict[str, Any]) -> SegmentModel:
+    """The :class:`SegmentModel` an export's ``model`` block (``SegmentModel.to_dict``) holds.
+
+    Only what ``to_dict`` carries is rebuilt (no bounds, no Table 4): the impact model needs
+    the sections, joints, landmarks and surface; the skin's table comes from the export.
+    """
+    (prox, prox_m), (dist, dist_m) = d["landmarks"].items()
+    skin = d["skin"]
+    rest = d["restraints"]
+    return SegmentModel(
+        segment=d["segment"],
+        bending_plane=d["bending_plane"],
+        sections=tuple(
+            Section(
+                b["name"],
+                float(b["mass_kg"]),
+                np.array([b["inertia_kgm2"][k] for k in ("Ixx", "Iyy", "Izz")], float),
+                np.asarray(b["cg_m"], float),
+            )
+            for b in d["bodies"]
+        ),
+        joints=tuple(
+            Joint(
+                j["name"],
+                tuple(j["between"]),
+                np.asarray(j["position_m"], float),
+                float(j["rotation_x_rad"]),
+            )
+            for j in d["joints"]
+        ),
+        proximal_name=prox,
+        distal_name=dist,
+        proximal_centre_m=np.asarray(prox_m, float),
+        distal_centre_m=np.asarray(dist_m, float),
+        surface=Surface(
+            np.asarray(d["surface"]["offset_m"], float),
+            float(d["surface"]["facet_width_m"]),
+            float(d["surface"]["facet_length_m"]),
+        ),
+        skin=None
+        if skin is None
+        else Skin(
+            float(skin["bottoming_stress_Pa"]),
+            (float(skin["last_point"]["penetration_m"]), float(skin["last_point"]["stress_Pa"])),
+            # a variable damping is the design's: the export's skin table carries its value
+            float(c) if isinstance(c := skin["damping_Pa_s_m"], int | float) else 0.0,
+        ),
+        restraint_names=tuple(rest["names"]),
+        n_restraint_points=int(rest["n_points"]),
+        restraint_last_point=(
+            float(rest["last_point"]["angle_rad"]),
+            float(rest["last_point"]["moment_Nm"]),
+        ),
+        bounds={},
+        table4={},
+        source_path=Path(d["source"]),
+        raw=d,
+    )
 
 
 def limb_from_exports(exports: list[dict[str, Any]]) -> LimbDesigns:
@@ -106,6 +168,8 @@ def limb_from_exports(exports: list[dict[str, Any]]) -> LimbDesigns:
         tuple(str(e["design"]["eval"]) for e in exports),
         f"{segment} calibration export ({exports[0]['provenance']['run_dir']})",
         exports[0]["provenance"].get("model_config") or None,
+        # exports written before the model block was added: the model file is read instead
+        segment_from_export(exports[0]["model"]) if "model" in exports[0] else None,
     )
 
 

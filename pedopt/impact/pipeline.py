@@ -88,7 +88,8 @@ def strike_designs(
     )
     n = max(leg.angle.shape[-1], thigh.angle.shape[-1])
     leg, thigh = _broadcast(leg, n), _broadcast(thigh, n)
-    # the sections, joints and skin surface come from the model file each calibration used
+    # the sections, joints and skin surface come from each export's model (older exports:
+    # from the model file named in their provenance)
     m, s = strike.prepare(
         ped, thigh, leg, veh, speed=speed, thigh_file=thigh.model_file, leg_file=leg.model_file
     )

@@ -133,9 +133,13 @@ def prepare(
     thigh_file: str | None = None,
     leg_file: str | None = None,
 ) -> tuple[ImpactModel, engine.State]:
-    """The model and its start: standing at rest, the vehicle just touching the skin."""
-    thigh = load_segment("thigh", thigh_file)
-    leg = load_segment("leg", leg_file)
+    """The model and its start: standing at rest, the vehicle just touching the skin.
+
+    Each segment's sections, joints and surface are the export's model when the designs
+    carry one, else the model file ``thigh_file`` / ``leg_file`` (None: the shipped file).
+    """
+    thigh = thigh_d.model or load_segment("thigh", thigh_file)
+    leg = leg_d.model or load_segment("leg", leg_file)
     m = build_model(ped, thigh, leg, thigh_d, leg_d, vehicle, speed=speed, hysteresis=hysteresis)
     q = standing(m)
     m = touch(m, q)
