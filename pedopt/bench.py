@@ -333,6 +333,61 @@ def profile_generation(n_designs: int = 120) -> list[dict[str, Any]]:
     return out
 
 
+IMPACT_FRONT_DESIGNS = 150
+"""About the size of a default run's Pareto front (issue 21's "about 150 designs")."""
+
+
+def impact_timing(
+    repeats: int = 3, front_repeats: int = 1, n_front: int = IMPACT_FRONT_DESIGNS
+) -> dict[str, Any]:
+    """Wall time of one 35 ms strike and of a front-sized batch (``pedopt impact``'s model).
+
+    The paper's Table 4 leg and thigh against the shipped sedan. Each strike is timed from
+    the designs to its histories: the standing equilibrium and placing the front
+    (``strike.prepare``), then the 35 ms run. The batch repeats the Table 4 design
+    ``n_front`` times (a front's designs differ in their tables, not in the work per step).
+    The Table 4 designs' damping rate limits (bending simulations) are found once, untimed.
+    """
+    from pedopt.impact import engine, strike
+    from pedopt.impact.files import load_pedestrian, load_vehicle
+    from pedopt.impact.pipeline import DEFAULT_DURATION_S, _broadcast
+
+    ped, veh = load_pedestrian(), load_vehicle()
+    thigh1, leg1 = strike.table4_limb("thigh"), strike.table4_limb("leg")
+    strike.run(*strike.prepare(ped, thigh1, leg1, veh), 1e-3)  # compile/warm outside timing
+
+    def timed(thigh: Any, leg: Any, n: int) -> dict[str, Any]:
+        prep, run = [], []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            m, s0 = strike.prepare(ped, thigh, leg, veh)
+            t1 = time.perf_counter()
+            strike.run(m, s0, DEFAULT_DURATION_S)
+            t2 = time.perf_counter()
+            prep.append(t1 - t0)
+            run.append(t2 - t1)
+        total = [a + b for a, b in zip(prep, run, strict=True)]
+        return {
+            "designs": int(leg.angle.shape[-1]),
+            "repeats": n,
+            "standing_s": statistics.median(prep),
+            "strike_s": statistics.median(run),
+            "median_s": statistics.median(total),
+            "all_s": total,
+        }
+
+    thighN, legN = _broadcast(thigh1, n_front), _broadcast(leg1, n_front)
+    return {
+        "what": "Table 4 leg and thigh, shipped sedan, 11.1 m/s; wall time of "
+        "strike.prepare (standing equilibrium) + strike.run (35 ms)",
+        "duration_ms": DEFAULT_DURATION_S * 1e3,
+        "dt_s": engine.DT_S,
+        "single": timed(thigh1, leg1, repeats),
+        "front": timed(thighN, legN, front_repeats),
+        "targets_s": {"single": 2.0, "front": 60.0},  # issue 21, "Speed"
+    }
+
+
 def _machine() -> dict[str, Any]:
     return {
         "platform": platform.platform(),
@@ -409,6 +464,16 @@ def run_bench(
         print(
             f"  {row['cumulative_share'] * 100:5.1f}%  {row['cumulative_s']:7.3f} s  "
             f"{row['function']}"
+        )
+    imp = impact_timing(repeats=repeats, front_repeats=max(1, repeats // 2))
+    record["impact"] = imp
+    print("\nimpact model (pedopt impact), 35 ms strike, median wall time:")
+    for key in ("single", "front"):
+        r = imp[key]
+        print(
+            f"  {r['designs']:4d} design(s): {r['median_s']:6.2f} s (standing "
+            f"{r['standing_s']:.2f} s + strike {r['strike_s']:.2f} s; target "
+            f"{imp['targets_s'][key]:g} s)"
         )
     if optimisation:
         opt = optimisation_timing(optimisation, repeats=max(1, repeats // 2), jobs=(1, 2))

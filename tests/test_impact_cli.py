@@ -35,6 +35,12 @@ def test_the_command_writes_every_file_with_the_papers_targets_beside(
         assert (out / name).stat().st_size > 0, name
     targets = pd.read_csv(out / "targets.csv")
     assert targets["paper"].tolist() == [5.9, 14.4, 3.0, 107.0, 54.0, 82.0, 170.0]
+    # the report: self-contained (both pictures embedded), the targets beside the paper's
+    page = (out / "report.html").read_text()
+    assert page.count('src="data:image/png;base64,') == 2 and "<link" not in page
+    for _, r in targets.iterrows():
+        assert r["quantity"] in page and f"<td>{r['paper']:.1f}</td>" in page
+    assert "no contralateral leg" in page and "no torso" in page
     hist = pd.read_csv(out / "histories.csv")
     assert {"knee_valgus_deg", "knee_shear_mm", "leg_az_g_cfc180", "leg_vy_m_s"} <= set(hist)
     assert hist["time_ms"].iloc[-1] == pytest.approx(16.0)
@@ -134,3 +140,17 @@ def test_the_strike_uses_the_exports_model_not_a_model_file(monkeypatch):
     m, _ = strike.prepare(load_pedestrian(), thigh, leg, None)
     assert m.mass[5] == pytest.approx(models["leg"]["bodies"][0]["mass_kg"])
     assert m.mass[1] == pytest.approx(models["thigh"]["bodies"][0]["mass_kg"])
+
+
+def test_the_bench_times_one_strike_and_a_front_sized_batch(monkeypatch, fast_table4):
+    """The bench entry's shape: a single strike and a batch of the stated size (short runs)."""
+    from pedopt import bench
+    from pedopt.impact import pipeline
+
+    monkeypatch.setattr(pipeline, "DEFAULT_DURATION_S", 1e-3)
+    rec = bench.impact_timing(repeats=2, front_repeats=1, n_front=3)
+    assert rec["single"]["designs"] == 1 and rec["front"]["designs"] == 3
+    assert len(rec["single"]["all_s"]) == 2 and len(rec["front"]["all_s"]) == 1
+    for key in ("single", "front"):
+        r = rec[key]
+        assert r["median_s"] == pytest.approx(r["standing_s"] + r["strike_s"])

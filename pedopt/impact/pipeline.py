@@ -93,7 +93,15 @@ def strike_designs(
     m, s = strike.prepare(
         ped, thigh, leg, veh, speed=speed, thigh_file=thigh.model_file, leg_file=leg.model_file
     )
-    return strike.run(m, s, duration, dt=dt)
+    provenance = {
+        "leg": leg.source,
+        "thigh": thigh.source,
+        "pedestrian": str(ped.source_path),
+        "vehicle": f"{veh.source_path} ({veh.name}; bands: "
+        + ", ".join(b.name for b in veh.bands)
+        + ")",
+    }
+    return replace(strike.run(m, s, duration, dt=dt), provenance=provenance)
 
 
 def write(

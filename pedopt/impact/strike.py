@@ -9,7 +9,7 @@ export computes them for a calibrated design.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -120,6 +120,7 @@ class Strike:
     time: np.ndarray  # (S,) s
     histories: dict[str, np.ndarray]
     dt: float
+    provenance: dict[str, str] = field(default_factory=dict)  # inputs by name, for the report
 
 
 def prepare(
