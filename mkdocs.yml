@@ -46,6 +46,7 @@ nav:
   - Optimisation: optimisation.md
   - Injury moments and export: injury-and-export.md
   - Uncertainty: uncertainty.md
+  - Striking the calibrated limb: impact.md
   - Validation: validation.md
   - Results of the default runs: results.md
   - Performance: performance.md

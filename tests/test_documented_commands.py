@@ -416,6 +416,22 @@ def check_uncertainty_reuse(p: dict[str, Path], r: Result) -> None:
     assert len(tables["corridor_scatter.csv"]) > 0
 
 
+def check_impact_table4(p: dict[str, Path], r: Result) -> None:
+    targets = pd.read_csv(p["tmp"] / "impact-t4" / "targets.csv")
+    assert set(targets["label"]) == {"table4"} and "report.html" in r.out
+
+
+def check_impact_ridge(p: dict[str, Path], r: Result) -> None:
+    page = (p["tmp"] / "impact-ridge" / "report.html").read_text()
+    assert "sharp lower ridge" in page and "lower stiffener" not in page
+
+
+def check_impact_front(p: dict[str, Path], r: Result) -> None:
+    targets = pd.read_csv(p["tmp"] / "impact-front" / "targets.csv")
+    labels = sorted(set(targets["label"].astype(int)))
+    assert labels == sorted(front(p["quick"])["eval"].astype(int)), labels
+
+
 TINY = "--config {tiny_toml} --profile quick"
 CASES: dict[str, Case] = {
     # -- inspection
@@ -611,6 +627,16 @@ CASES: dict[str, Case] = {
         "injury {quick} --travel-factor nan",
         usage_error("injury", "argument --travel-factor: nan: expected a number > 0"),
         status=2,
+    ),
+    # -- impact: 2 ms strikes (a 35 ms one is the bench's; make impact is parsed only)
+    "impact": Case("impact --duration 2 --no-plots --out {tmp}/impact-t4", check_impact_table4),
+    "impact --sharp-lower-ridge": Case(
+        "impact --sharp-lower-ridge --duration 2 --no-plots --out {tmp}/impact-ridge",
+        check_impact_ridge,
+    ),
+    "impact --leg --design all": Case(
+        "impact --leg {quick} --design all --duration 2 --no-plots --out {tmp}/impact-front",
+        check_impact_front,
     ),
     # -- uncertainty: after the runs it reads (it adds uncertainty/ to them)
     "uncertainty": Case(
