@@ -18,7 +18,7 @@ from pedopt.report import _CSS, _e, _f, _img_file, _table
 
 LIMITATIONS = (
     "no contralateral leg: the half of the upper body it would carry, and its balance, are "
-    "an assumption (the 25 kg lump and the tilt about the ankle);",
+    "an assumption (the upper-body lump at the hip and the tilt about the ankle);",
     "no sagittal stance offset: the PMHS stood in mid-stance gait with the struck limb back, "
     "which a frontal (Y-Z) model cannot hold;",
     "no torso: a lump at the hip joint centre stands in for it, so the thigh can lever about "
@@ -37,7 +37,7 @@ def _provenance(st: Strike) -> str:
         ["vehicle file", _e(p.get("vehicle", "?"))],
         ["speed", f"{st.model.speed:g} m/s (displacement control)"],
         ["duration", f"{st.time[-1] * 1e3:g} ms, gravity from t = 0, standing start"],
-        ["time step", f"{st.dt:g} s (explicit; the penalty pins' stiffness sets it)"],
+        ["time step", f"{st.dt:g} s (semi-implicit Euler; the penalty pins' stiffness sets it)"],
         [
             "designs",
             f"{st.model.n} ({_e(', '.join(st.model.labels[:8]))}"
@@ -54,6 +54,8 @@ def _targets(st: Strike) -> str:
     for name, group in frame.groupby("quantity", sort=False):
         first = group.iloc[0]
         values = group["pedopt"].to_numpy(float)
+        # an injury time that never came is no injury, not a missing number
+        none = first["unit"] == "ms" and not np.isfinite(first["pedopt"])
         spread = (
             f"{_f(np.nanmin(values), '.2f')} to {_f(np.nanmax(values), '.2f')}"
             if st.model.n > 1 and np.isfinite(values).any()
@@ -62,7 +64,7 @@ def _targets(st: Strike) -> str:
         rows.append(
             [
                 _e(name),
-                _f(first["pedopt"], ".2f"),
+                "none" if none else _f(first["pedopt"], ".2f"),
                 spread,
                 _f(first["paper"], ".1f"),
                 _e(first["unit"]),
@@ -94,7 +96,12 @@ def _events(st: Strike) -> str:
             text_cols=0,
         )
     first = injuries.first_knee_criterion(st.final, 0)
-    return body + f"<p>First knee criterion to be met: {_e(first)}.</p>"
+    where = f"<p>Design {_e(st.model.labels[0])}" + (
+        f" (the first of {st.model.n}; events.csv holds every design's).</p>"
+        if st.model.n > 1
+        else ".</p>"
+    )
+    return where + body + f"<p>First knee criterion to be met: {_e(first)}.</p>"
 
 
 def build_report(st: Strike, folder: Path) -> str:
