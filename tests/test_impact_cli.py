@@ -108,6 +108,7 @@ def test_the_export_is_read_as_it_is_written():
         assert np.array_equal(getattr(back, name), getattr(t4, name)), name
     assert np.array_equal(back.injury_Nm, t4.injury_Nm, equal_nan=True)
     assert back.labels == ("7",)
+    assert back.model is None  # an export without a model block: the model file is read
 
 
 def test_an_exports_model_is_rebuilt_as_it_was_resolved():
