@@ -428,8 +428,10 @@ def check_impact_ridge(p: dict[str, Path], r: Result) -> None:
 
 def check_impact_front(p: dict[str, Path], r: Result) -> None:
     targets = pd.read_csv(p["tmp"] / "impact-front" / "targets.csv")
-    labels = sorted(set(targets["label"].astype(int)))
-    assert labels == sorted(front(p["quick"])["eval"].astype(int)), labels
+    # one batch: every front member of the leg run against the thigh's Table 4 design
+    evals = sorted({int(label.rsplit(" ", 1)[1]) for label in targets["label"]})
+    assert evals == sorted(front(p["quick"])["eval"].astype(int)), evals
+    assert all(label.startswith("thigh table4 / leg ") for label in targets["label"])
 
 
 TINY = "--config {tiny_toml} --profile quick"
