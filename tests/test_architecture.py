@@ -173,10 +173,14 @@ def test_the_run_directory_does_not_reach_up_into_the_optimiser():
     assert {m for m in _reach(g, "pedopt.run_settings") if m.startswith(above)} == set()
 
 
+REPORTS = ("pedopt.report", "pedopt.impact.report")
+"""The top floor: the HTML reports (a run's, a strike's)."""
+
+
 def test_the_report_is_the_top_floor():
-    """Only commands render the report; an analysis returns its results to them."""
+    """Only commands render a report; an analysis returns its results to them."""
     g = graph()
-    importers = {m for m, deps in g.items() if "pedopt.report" in deps}
+    importers = {m for m, deps in g.items() if set(REPORTS) & deps} - set(REPORTS)
     assert importers and all(m.startswith("pedopt.cli") for m in importers), importers
 
 

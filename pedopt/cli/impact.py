@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from pedopt.cli.common import positive_float
 
@@ -43,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from pedopt.impact import outputs, pipeline
+    from pedopt.impact.report import write_report
     from pedopt.io import check_writable
 
     check_writable(args.out, option="--out", folder=True)
@@ -60,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     )
     elapsed = time.perf_counter() - start
     files = pipeline.write(st, args.out, plots=not args.no_plots, animate=args.animate)
+    files["report"] = write_report(st, Path(args.out))  # reports are the commands' to render
     print(
         f"struck {st.model.n} design(s) at {st.model.speed:g} m/s for {args.duration:g} ms "
         f"(dt {st.dt:g} s) in {elapsed:.1f} s; planar frontal model: no contralateral leg, "

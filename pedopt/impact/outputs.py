@@ -1,4 +1,5 @@
-"""A strike's files: histories, events, targets (CSV), impact.png, frames.png, report.html.
+"""A strike's files: histories, events, targets (CSV), impact.png, frames.png (the command
+adds report.html, from :mod:`pedopt.impact.report`).
 
 Signs in every file are SAE J211 (+Y right = lateral for the struck right limb, +Z down);
 the paper's "upward" acceleration is -Z and is reported as such with its magnitude. A
@@ -272,9 +273,6 @@ def write_outputs(
         files["frames"] = atomic_savefig(out / "frames.png", plot_frames(st))
     if animate:
         files["animation"] = write_animation(st, out / "impact.gif")
-    from pedopt.impact.report import write_report  # it reads this module's tables
-
-    files["report"] = write_report(st, out)
     return files
 
 
