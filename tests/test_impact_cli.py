@@ -155,3 +155,42 @@ def test_the_bench_times_one_strike_and_a_front_sized_batch(monkeypatch, fast_ta
     for key in ("single", "front"):
         r = rec[key]
         assert r["median_s"] == pytest.approx(r["standing_s"] + r["strike_s"])
+
+
+def test_ankle_injury_is_judged_only_with_a_risk_function_and_at_its_50_percent_angle(
+    tmp_path, fast_table4
+):
+    from pedopt.impact.files import default_pedestrian_path
+
+    plain = tmp_path / "plain"
+    assert main(["impact", "--duration", "16", "--no-plots", "--out", str(plain)]) == 0
+    ankle = pd.read_csv(plain / "ankle.csv")
+    assert "inversion_risk" not in ankle and "eversion_risk" not in ankle
+    assert "ankle" not in set(pd.read_csv(plain / "events.csv")["place"])
+    # a risk function whose 50 % angle lies inside this strike's ankle motion
+    peak = max(ankle["peak_inversion_deg"][0], ankle["peak_eversion_deg"][0])
+    direction = "inversion" if ankle["peak_inversion_deg"][0] >= peak else "eversion"
+    at50 = 0.5 * peak
+    ped = tmp_path / "pedestrian.toml"
+    ped.write_text(
+        default_pedestrian_path()
+        .read_text()
+        .replace(
+            "# [ankle.risk]",
+            f'[ankle.risk.{direction}]\nmodel = "logistic"\nb0 = {-at50}\nb1_per_deg = 1.0\n'
+            'source = "made up for the test"',
+        )
+    )
+    out = tmp_path / "risk"
+    argv = ["impact", "--duration", "16", "--no-plots", "--pedestrian", str(ped)]
+    assert main([*argv, "--out", str(out)]) == 0
+    risk = pd.read_csv(out / "ankle.csv")[f"{direction}_risk"][0]
+    assert risk == pytest.approx(1 / (1 + np.exp(-(peak - at50))))
+    events = pd.read_csv(out / "events.csv")
+    row = events[events["place"] == "ankle"]
+    assert len(row) == 1 and direction in row["criterion"].iloc[0]
+    hist = pd.read_csv(plain / "histories.csv")
+    angle_col = next(c for c in hist.columns if "ankle" in c and "deg" in c)
+    angle = hist[angle_col].to_numpy() * (1 if direction == "inversion" else -1)
+    first = hist["time_ms"].to_numpy()[np.flatnonzero(angle >= at50)[0]]
+    assert row["value"].iloc[0] >= at50 and row["time_ms"].iloc[0] == pytest.approx(first, abs=0.05)

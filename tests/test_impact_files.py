@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -91,7 +92,23 @@ PEDESTRIAN_RULES = [
     ("pin_stiffness_N_m = 2.0e4", "pin_stiffness_N_m = 3.0e7", "softer than an intact"),
     ('base = "free"', 'base = "fixed"', "expected one of free"),
     ("theta_c_deg = 16.0", "theta_c_deg = 0.0", "expected a finite number > 0"),
-    ("[ankle]", "[ankle]\nrisk = 1", "not implemented"),
+    ("[ankle]", "[ankle]\nrisk = 1", "expected a table"),
+    (
+        "# [ankle.risk]",
+        '[ankle.risk.eversion]\nmodel = "logistic"\nb0 = -5.0\nsource = "x"',
+        "takes b0 and b1_per_deg",
+    ),
+    (
+        "# [ankle.risk]",
+        '[ankle.risk.eversion]\nmodel = "probit"\nsource = "x"',
+        "expected one of logistic",
+    ),
+    (
+        "# [ankle.risk]",
+        '[ankle.risk.eversion]\nmodel = "weibull"\nshape = 2.0\nscale_deg = 30.0',
+        "missing field(s) source",
+    ),
+    ("# [ankle.risk]", '[ankle.risk.sideways]\nmodel = "weibull"', "unknown field(s) sideways"),
 ]
 
 
@@ -107,3 +124,22 @@ def test_a_broken_pedestrian_file_names_its_rule_in_one_line(tmp_path, old, new,
 def test_the_ridge_switch_can_be_overridden_by_the_caller():
     assert load_vehicle(sharp_lower_ridge=True).bands[0].name == "sharp lower ridge"
     assert load_vehicle(sharp_lower_ridge=False).bands[0].name == "lower stiffener"
+
+
+def test_ankle_risk_functions_read_from_the_file_give_their_stated_values(tmp_path):
+    """Funk et al. (2000) fit risk against angle; the file states the form and parameters."""
+    risk = (
+        '[ankle.risk.inversion]\nmodel = "logistic"\nb0 = -6.0\nb1_per_deg = 0.2\n'
+        'source = "made up for the test"\n'
+        '[ankle.risk.eversion]\nmodel = "weibull"\nshape = 3.0\nscale_deg = 30.0\n'
+        'source = "made up for the test"'
+    )
+    ped = load_pedestrian(_variant(tmp_path, default_pedestrian_path(), "# [ankle.risk]", risk))
+    inv, ev = ped.ankle_risk["inversion"], ped.ankle_risk["eversion"]
+    assert inv.risk(30.0) == pytest.approx(0.5)  # b0 + b1 x = 0
+    assert inv.risk(40.0) == pytest.approx(1 / (1 + math.exp(-2.0)))
+    assert ev.risk(30.0) == pytest.approx(1 - math.exp(-1.0))
+    assert ev.risk(0.0) == 0.0 and inv.risk(-5.0) == inv.risk(0.0)  # the other side is 0 deg
+    for fn in (inv, ev):
+        assert fn.risk(fn.angle_at(0.5)) == pytest.approx(0.5)
+    assert load_pedestrian().ankle_risk == {}  # none shipped: no ankle injury is judged

@@ -8,7 +8,7 @@ the files, rad in the result.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,66 @@ class Table:
 
     x: np.ndarray
     y: np.ndarray
+
+
+RISK_MODELS = ("logistic", "weibull")
+ANKLE_DIRECTIONS = ("inversion", "eversion")
+
+
+@dataclass(frozen=True)
+class AnkleRisk:
+    """An ankle injury risk function of the peak angle (deg), as Funk et al. (2000) fit them.
+
+    ``logistic``: risk = 1 / (1 + exp(-(b0 + b1 angle))); ``weibull``: risk =
+    1 - exp(-(angle / scale)^shape). The parameters come from the pedestrian file: none
+    are known here, so the shipped file gives none and no ankle injury is judged.
+    """
+
+    model: str
+    a: float  # b0 (logistic) or shape (weibull)
+    b: float  # b1 per deg (logistic) or scale in deg (weibull)
+    source: str
+
+    def risk(self, angle_deg: Any) -> np.ndarray:
+        x = np.maximum(np.asarray(angle_deg, dtype=float), 0.0)
+        if self.model == "logistic":
+            return 1.0 / (1.0 + np.exp(-(self.a + self.b * x)))
+        return 1.0 - np.exp(-((x / self.b) ** self.a))
+
+    def angle_at(self, risk: float) -> float:
+        """The angle (deg) at which the risk is ``risk``."""
+        if self.model == "logistic":
+            return float((np.log(risk / (1.0 - risk)) - self.a) / self.b)
+        return float(self.b * (-np.log(1.0 - risk)) ** (1.0 / self.a))
+
+
+def _ankle_risk(table: Any, path: Path) -> dict[str, AnkleRisk]:
+    """``[ankle.risk.inversion]`` / ``[ankle.risk.eversion]``: each a stated risk function."""
+    check_fields(table, path, "ankle.risk", [], list(ANKLE_DIRECTIONS))
+    out = {}
+    for direction, spec in table.items():
+        where = f"ankle.risk.{direction}"
+        model = choice(
+            check_fields(
+                spec, path, where, ["model", "source"], ["b0", "b1_per_deg", "shape", "scale_deg"]
+            )["model"],
+            RISK_MODELS,
+            path,
+            f"{where}.model",
+        )
+        keys = ("b0", "b1_per_deg") if model == "logistic" else ("shape", "scale_deg")
+        missing = [k for k in keys if k not in spec]
+        other = [k for k in spec if k not in (*keys, "model", "source")]
+        if missing or other:
+            raise ModelFileError(path, where, f"a {model} risk function takes {' and '.join(keys)}")
+        a = number(spec[keys[0]], path, f"{where}.{keys[0]}")
+        b = number(spec[keys[1]], path, f"{where}.{keys[1]}", positive=True)
+        if model == "weibull" and not a > 0:
+            raise ModelFileError(path, f"{where}.shape", f"{a:g}; expected a shape > 0")
+        if not isinstance(spec["source"], str) or not spec["source"].strip():
+            raise ModelFileError(path, f"{where}.source", "expected the parameters' source")
+        out[direction] = AnkleRisk(model, a, b, spec["source"])
+    return out
 
 
 @dataclass(frozen=True)
@@ -79,6 +139,7 @@ class Pedestrian:
     leg_sensor: str
     cfc: float
     source_path: Path
+    ankle_risk: dict[str, AnkleRisk] = field(default_factory=dict)  # none: no ankle injury
 
 
 @dataclass(frozen=True)
@@ -185,10 +246,7 @@ def load_pedestrian(path: str | Path | None = None) -> Pedestrian:
     choice(t["upper_body"]["base"], BASES, path, "upper_body.base")
     if not isinstance(t["stance"]["balance"], bool):
         raise ModelFileError(path, "stance.balance", "expected true or false")
-    if "risk" in t["ankle"]:
-        raise ModelFileError(
-            path, "ankle.risk", "ankle injury risk functions are not implemented yet; remove it"
-        )
+    ankle_risk = _ankle_risk(t["ankle"]["risk"], path) if "risk" in t["ankle"] else {}
     ankle_h = length_mm(t["stance"]["ankle_height_mm"], path, "stance.ankle_height_mm", 20, 300)
     foot_cg = length_mm(t["foot"]["cg_below_ankle_mm"], path, "foot.cg_below_ankle_mm", 1, 300)
     if foot_cg >= ankle_h:
@@ -252,6 +310,7 @@ def load_pedestrian(path: str | Path | None = None) -> Pedestrian:
         fracture_on=choice(knee["fracture_on"], FRACTURE_ON, path, "knee.fracture_on"),
         ankle=_table(t["ankle"], "angles_deg", "moments_Nm", path, "ankle", deg),
         ankle_damping_Nms=_nonneg(t["ankle"], "damping_Nms", path, "ankle"),
+        ankle_risk=ankle_risk,
         foot_mass_kg=_positive(t["foot"], "mass_kg", path, "foot"),
         foot_inertia_kgm2=_positive(t["foot"], "inertia_kgm2", path, "foot"),
         sole_half_width_m=length_mm(

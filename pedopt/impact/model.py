@@ -271,6 +271,7 @@ class ImpactModel:
     cfc: float = 180.0
     labels: tuple[str, ...] = ()
     notes: dict[str, Any] = field(default_factory=dict)
+    ankle_risk: dict[str, Any] = field(default_factory=dict)  # files.AnkleRisk by direction
 
     @property
     def n_bodies(self) -> int:
@@ -554,6 +555,7 @@ def build_model(
         line_theta=ped.line_theta_rad,
         line_delta=ped.line_delta_m,
         knee_fracture_on=ped.fracture_on,
+        ankle_risk=dict(ped.ankle_risk),
         sole=sole,
         ground_k=ped.ground_stiffness_N_m,
         ground_c=ped.ground_damping_Ns_m,

@@ -124,8 +124,44 @@ def _targets(st: Strike, design: int) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def ankle_events(st: Strike) -> list[dict[str, Any]]:
+    """An ankle injury where a risk function is given: the first time its risk reaches 50 %."""
+    a = ankle_angle_deg(st)
+    rows = []
+    for direction, fn in st.model.ankle_risk.items():
+        angle = a if direction == "inversion" else -a
+        risk = fn.risk(angle)
+        for d in range(st.model.n):
+            hit = np.flatnonzero(risk[:, d] >= 0.5)
+            if hit.size:
+                i = int(hit[0])
+                rows.append(
+                    {
+                        "design": d,
+                        "label": st.model.labels[d] if d < len(st.model.labels) else str(d),
+                        "time_ms": float(st.time[i] * 1e3),
+                        "place": "ankle",
+                        "criterion": f"{direction} risk 50 % ({fn.model}, {fn.source})",
+                        "value": float(angle[i, d]),
+                        "unit": "deg",
+                    }
+                )
+    return rows
+
+
+def ankle_angle_deg(st: Strike) -> np.ndarray:
+    """(T, N) ankle angle phi_foot - phi_L4, deg: + inversion, - eversion (see ankle_peaks)."""
+    return np.degrees(st.histories["phi"][:, -1])
+
+
+def all_events(st: Strike) -> list[dict[str, Any]]:
+    """The fractures and knee criteria of the strike, and ankle injuries where judged."""
+    rows = injuries.events(st.model, st.final) + ankle_events(st)
+    return sorted(rows, key=lambda r: (r["design"], r["time_ms"]))
+
+
 def events_frame(st: Strike) -> pd.DataFrame:
-    rows = injuries.events(st.model, st.final)
+    rows = all_events(st)
     for r in rows:
         r["time_ms"] = round(r["time_ms"], 6)
     cols = ["design", "label", "time_ms", "place", "criterion", "value", "unit"]
@@ -133,19 +169,23 @@ def events_frame(st: Strike) -> pd.DataFrame:
 
 
 def ankle_peaks(st: Strike) -> pd.DataFrame:
-    """Peak ankle inversion/eversion angles (deg) per design (no risk function given).
+    """Peak ankle inversion/eversion angles (deg) per design, and their risk where the
+    pedestrian file gives a risk function (else no risk column: none is judged).
 
     The ankle angle is phi_foot - phi_L4: positive turns the foot's sole toward -Y, the
     midline of the struck right limb, so + is inversion and - eversion.
     """
-    a = np.degrees(st.histories["phi"][:, -1])
-    return pd.DataFrame(
+    a = ankle_angle_deg(st)
+    frame = pd.DataFrame(
         {
             "design": np.arange(st.model.n),
             "peak_inversion_deg": np.maximum(a.max(0), 0.0),
             "peak_eversion_deg": np.maximum(-a.min(0), 0.0),
         }
     )
+    for direction, fn in st.model.ankle_risk.items():
+        frame[f"{direction}_risk"] = fn.risk(frame[f"peak_{direction}_deg"].to_numpy())
+    return frame
 
 
 def plot_impact(st: Strike, design: int = 0) -> Figure:
@@ -279,7 +319,7 @@ def write_outputs(
 def summary(st: Strike, design: int = 0) -> list[str]:
     """Lines for the terminal: injuries in order, the first knee criterion, the targets."""
     lines = []
-    for r in injuries.events(st.model, st.final):
+    for r in all_events(st):
         if r["design"] == design:
             lines.append(
                 f"  {r['time_ms']:6.2f} ms  {r['place']:<12} {r['criterion']} "

@@ -77,7 +77,7 @@ def _targets(st: Strike) -> str:
 
 
 def _events(st: Strike) -> str:
-    rows = [r for r in injuries.events(st.model, st.final) if r["design"] == 0]
+    rows = [r for r in outputs.all_events(st) if r["design"] == 0]
     if not rows:
         body = '<p class="note">No injury in this strike.</p>'
     else:
