@@ -209,9 +209,19 @@ def plot_impact(st: Strike, design: int = 0) -> Figure:
         ax.plot(t, y, color="C0")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        for tm, name in marks:
+        for i, (tm, name) in enumerate(sorted(marks)):
             ax.axvline(tm, color="C3", ls="--", lw=0.8)
-            ax.text(tm, ax.get_ylim()[1], f" {name} {tm:.1f} ms", color="C3", fontsize=7, va="top")
+            # each label a line lower than the last: injuries a few ms apart stay legible
+            ax.annotate(
+                f" {name} {tm:.1f} ms",
+                (tm, 1.0),
+                xycoords=("data", "axes fraction"),
+                xytext=(0, -9 * i),
+                textcoords="offset points",
+                color="C3",
+                fontsize=7,
+                va="top",
+            )
     for ax in axes[1]:
         ax.set_xlabel("time (ms)")
     fig.suptitle(
