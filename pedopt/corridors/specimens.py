@@ -6,19 +6,23 @@ metadata table (default ``metadata.csv`` in the folder) with a header and one ro
 specimen:
 
 ``specimen``
-    the curve file's stem (required);
+    the curve file's stem (required; also read from ``specimen_id`` or ``id``);
 ``mass_kg`` / ``length_mm``
     body mass, or a measured length (e.g. segment length), for scaling: required for
-    every included specimen by the scaling basis in use;
+    every included specimen by the scaling basis in use (aliases in :data:`ALIASES`;
+    the unit-less ``mass`` and ``length`` are read as kg and mm only inside a plausible
+    range, and the reading is stated);
 ``sex``, ``age``
     optional, recorded in the corridor's sidecar;
 ``exclude``
     optional flag (``yes``/``true``/``1``/``x`` excludes; ``no``/``false``/``0``/empty
     keeps); excluded specimens are listed in the sidecar but not used.
 
-Other columns are ignored (and named in the notes). Scaling is equal-stress equal-velocity
-(:func:`pedopt.corridors.units.eesv_factors`) to a reference subject stated as a mass or a
-length (:class:`Reference`).
+Other columns are ignored (and named in the notes), but kept as text per specimen
+(:attr:`Specimen.metadata`) for ``--group-by``. A file named ``metadata.csv`` in the
+folder is never read as a curve, even when ``--metadata`` names another table. Scaling is
+equal-stress equal-velocity (:func:`pedopt.corridors.units.eesv_factors`) to a reference
+subject stated as a mass or a length (:class:`Reference`).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +43,25 @@ from pedopt.errors import UserError
 METADATA_NAME = "metadata.csv"
 CURVE_SUFFIXES: tuple[str, ...] = (".csv", ".txt", ".tsv")
 METADATA_COLUMNS: tuple[str, ...] = ("specimen", "mass_kg", "length_mm", "sex", "age", "exclude")
+ALIASES: dict[str, str] = {
+    "specimen_id": "specimen",
+    "id": "specimen",
+    "body_mass_kg": "mass_kg",
+    "weight_kg": "mass_kg",
+    "mass": "mass_kg",
+    "segment_length_mm": "length_mm",
+    "bone_length_mm": "length_mm",
+    "length": "length_mm",
+    "age_yr": "age",
+    "age_years": "age",
+    "gender": "sex",
+    "excluded": "exclude",
+}
+"""Other header names read as a metadata column (case-insensitive). Each use is stated."""
+UNITLESS_RANGE: dict[str, tuple[float, float]] = {"mass": (1.0, 500.0), "length": (10.0, 2000.0)}
+"""Values a unit-less ``mass`` (kg) or ``length`` (mm) column may hold; outside, the unit is
+more likely g, m or cm, and the column is refused (assumption: whole bodies of 1-500 kg,
+long bones and segments of 10-2000 mm)."""
 _TRUE = {"1", "yes", "y", "true", "x", "excluded", "exclude"}
 _FALSE = {"", "0", "no", "n", "false"}
 BASES: tuple[str, ...] = ("mass", "length", "none")
@@ -58,6 +81,8 @@ class Specimen:
     age: float | None
     excluded: bool
     dialect: Dialect
+    t: np.ndarray | None = None  # time (ms) of each sample, with --time-column
+    metadata: dict[str, str] = field(default_factory=dict)  # every metadata cell as text
 
 
 @dataclass(frozen=True)
@@ -133,8 +158,46 @@ def _number(path: Path, lineno: int, column: str, text: str, decimal: str) -> fl
     return v
 
 
-def read_metadata(path: str | os.PathLike[str]) -> tuple[dict[str, dict[str, object]], list[str]]:
-    """Rows of the metadata table keyed by specimen id, and the ignored column names."""
+def _canonical_header(path: Path, header: list[str]) -> tuple[list[str], list[str]]:
+    """Header with aliases replaced by their metadata column, and a note per alias used."""
+    out, notes = [], []
+    for h in header:
+        name = ALIASES.get(h, h)
+        if name != h:
+            if name in header or name in out:
+                raise CorridorError(
+                    path, f"columns '{h}' and '{name}' both give {name}; expected one", row="header"
+                )
+            unit = " (kg assumed: the header names no unit)" if h == "mass" else ""
+            unit = " (mm assumed: the header names no unit)" if h == "length" else unit
+            notes.append(f"metadata column '{h}' read as {name}{unit}")
+        out.append(name)
+    return out, notes
+
+
+def _check_unitless(path: Path, header: list[str], rows: dict[str, dict[str, object]]) -> None:
+    for alias, (lo, hi) in UNITLESS_RANGE.items():
+        if alias not in header:
+            continue
+        column = ALIASES[alias]
+        unit = column.split("_")[-1]
+        bad = [(sid, r[column]) for sid, r in rows.items() if r[column] is not None]
+        bad = [(sid, v) for sid, v in bad if not lo <= float(v) <= hi]  # type: ignore[arg-type]
+        if bad:
+            sid, v = bad[0]
+            raise CorridorError(
+                path,
+                f"column '{alias}' has no unit and specimen {sid} holds {v:g}, outside "
+                f"{lo:g}-{hi:g} {unit}; expected a column '{column}' in {unit}",
+                column=alias,
+            )
+
+
+def read_metadata(
+    path: str | os.PathLike[str],
+) -> tuple[dict[str, dict[str, object]], list[str], list[str]]:
+    """Rows of the metadata table keyed by specimen id, the ignored column names, and a
+    note per alias read (:data:`ALIASES`)."""
     path = Path(path)
     if not path.is_file():
         raise CorridorError(
@@ -153,12 +216,14 @@ def read_metadata(path: str | os.PathLike[str]) -> tuple[dict[str, dict[str, obj
         if sep == " "
         else list(csv.reader([s for _, s in lines], delimiter=sep))
     )
-    header = [h.strip().lower() for h in rows[0]]
+    written = [h.strip().lower() for h in rows[0]]
+    header, renamed = _canonical_header(path, written)
     if "specimen" not in header:
         raise CorridorError(
             path,
-            f"no 'specimen' column (header {', '.join(header)}); expected columns "
-            + ", ".join(METADATA_COLUMNS),
+            f"no 'specimen' column (header {', '.join(written)}); expected columns "
+            + ", ".join(METADATA_COLUMNS)
+            + f" (also read: {', '.join(ALIASES)})",
             row="header",
         )
     ignored = [h for h in header if h not in METADATA_COLUMNS]
@@ -193,13 +258,15 @@ def read_metadata(path: str | os.PathLike[str]) -> tuple[dict[str, dict[str, obj
             "age": _number(path, lineno, "age", str(row.get("age", "")), decimal),
             "sex": str(row.get("sex", "")),
             "excluded": flag in _TRUE,
+            "cells": {**row, **{h: c.strip() for h, c in zip(written, cells, strict=True)}},
         }
     if not out:
         raise CorridorError(path, "no specimen rows; expected one row per specimen curve")
-    return out, ignored
+    _check_unitless(path, written, out)
+    return out, ignored, renamed
 
 
-def read_specimens(
+def read_specimens(  # noqa: C901, PLR0913 - one check a line, in reading order
     directory: str | os.PathLike[str],
     *,
     quantity: str,
@@ -210,21 +277,34 @@ def read_specimens(
     decimal: str | None = None,
     separator: str | None = None,
     columns: tuple[str, str] | None = None,
-) -> tuple[list[Specimen], list[str]]:
-    """Every specimen of ``directory`` with its metadata, and the ignored metadata columns.
+    time_column: str | None = None,
+    time_scale: float = 1.0,
+) -> tuple[list[Specimen], list[str], list[str]]:
+    """Every specimen of ``directory`` with its metadata, the ignored metadata columns and
+    a note per metadata alias read.
 
     Each curve file must have a metadata row and each row a curve file; curves of included
-    specimens are checked for plausible units (after ``x_scale``/``y_scale``).
+    specimens are checked for plausible units (after ``x_scale``/``y_scale``). With
+    ``time_column`` (a header name, needs ``columns``) each specimen also carries the
+    time of every sample in ms (after ``time_scale``); the abscissa must then be the
+    deflection.
     """
     directory = Path(directory)
     if not directory.is_dir():
         raise CorridorError(directory, "specimen folder not found")
+    if time_column is not None and (columns is None or abscissa != "deflection"):
+        raise UserError(
+            f"--time-column {time_column} needs --columns DISPLACEMENT,Y and --abscissa "
+            "deflection (with --abscissa time the x column is the time)"
+        )
     meta_path = Path(metadata) if metadata is not None else directory / METADATA_NAME
-    table, ignored = read_metadata(meta_path)
+    table, ignored, renamed = read_metadata(meta_path)
+    # the folder's own metadata.csv is a table, never a curve, whichever table is read
+    skip = {meta_path.resolve(), (directory / METADATA_NAME).resolve()}
     files = sorted(
         p
         for p in directory.iterdir()
-        if p.suffix.lower() in CURVE_SUFFIXES and p.resolve() != meta_path.resolve()
+        if p.suffix.lower() in CURVE_SUFFIXES and p.resolve() not in skip
     )
     by_id: dict[str, Path] = {}
     for p in files:
@@ -246,14 +326,35 @@ def read_specimens(
     out = []
     for sid, path in by_id.items():
         row = table[sid]
+        label = f"specimen {sid} curve"
         x, y, dialect = read_xy(
             path,
-            label=f"specimen {sid} curve",
+            label=label,
             decimal=decimal,
             separator=separator,
             columns=columns,
             min_points=3,
         )
+        t = None
+        if time_column is not None:
+            assert columns is not None
+            t, _, _ = read_xy(
+                path,
+                label=label,
+                decimal=decimal,
+                separator=separator,
+                columns=(time_column, columns[0]),
+                min_points=3,
+            )
+            t = t * time_scale
+            if np.any(np.diff(t) <= 0):
+                i = int(np.argmax(np.diff(t) <= 0))
+                raise CorridorError(
+                    path,
+                    f"time {t[i + 1]:g} ms after {t[i]:g} ms; expected increasing times "
+                    "in test order",
+                    column=time_column,
+                )
         x, y = x * x_scale, y * y_scale
         if not row["excluded"]:
             check_plausible(path, x, y, quantity, abscissa)
@@ -269,9 +370,11 @@ def read_specimens(
                 row["age"],  # type: ignore[arg-type]
                 bool(row["excluded"]),
                 dialect,
+                t,
+                dict(row["cells"]),  # type: ignore[call-overload]
             )
         )
-    return out, ignored
+    return out, ignored, renamed
 
 
 def scale(
