@@ -430,22 +430,49 @@ def plot_fits(
     return fig
 
 
-def plot_specimens(
+def plot_specimens(  # noqa: C901 - one layer of the figure per block
     scaled: Mapping[str, tuple[np.ndarray, np.ndarray]],
     corridor: Corridor,
     *,
     arc: Any = None,
+    prepared: Mapping[str, Any] | None = None,
+    failure: Mapping[str, Any] | None = None,
+    curve_ends: np.ndarray | None = None,
 ) -> Figure:
     """Every scaled specimen curve with the built corridor's average and band.
 
     ``arc``, an arc-length result (:class:`pedopt.corridors.arclength.ArcLengthResult`),
     adds its 2-D characteristic average and ellipse envelope; other results are ignored.
+    ``prepared`` (:class:`pedopt.corridors.build.Prepared` per specimen) draws every
+    curve in full, the parts the corridor does not use (before contact, after failure,
+    outside the point-wise grid) in grey, and names each curve's contact shift;
+    ``failure`` (the sidecar's ``[build.failure]``) adds the failure points with their
+    1-SD covariance ellipse; ``curve_ends`` marks where curves end inside an
+    ``--extent all`` corridor. The x axis is never cropped to the corridor.
     """
+    from matplotlib.patches import Ellipse
+
     fig = Figure(figsize=(8.4, 5.2))
     ax = fig.add_subplot()
     draw_corridor(ax, corridor, color="tab:orange")
+    xu, yu = corridor.x_unit, corridor.unit
+    grey_label = "not used (before contact, after failure, outside the corridor)"
     for i, (sid, (x, y)) in enumerate(scaled.items()):
-        ax.plot(x, y, lw=0.9, alpha=0.75, color=f"C{i % 10}", label=f"{sid} (scaled)")
+        rec = prepared.get(sid) if prepared else None
+        label = f"{sid} (scaled)"
+        if rec is not None:
+            ax.plot(rec.full.x, rec.full.y, lw=0.8, color="0.72", label=grey_label, zorder=1)
+            grey_label = "_nolegend_"
+            if rec.used_range is not None:
+                lo, hi = rec.used_range
+                inside = (x >= lo) & (x <= hi)
+                x, y = x[inside], y[inside]
+            if rec.contact is not None:
+                c = rec.contact  # the shift and offset in the raw curve's units
+                label += f", contact at {c.x_shift:.3g} {xu}, offset {c.baseline:.3g} {yu} (raw)"
+            if rec.flipped:
+                label += ", flipped"
+        ax.plot(x, y, lw=0.9, alpha=0.75, color=f"C{i % 10}", label=label)
     if arc is not None and hasattr(arc, "left"):
         ax.plot(arc.mean_x, arc.mean_y, "k--", lw=1.2, label="2-D average (arc length)")
         for side, pts in (("left", arc.left), ("right", arc.right)):
@@ -458,6 +485,38 @@ def plot_specimens(
                     ls="-.",
                     label=f"envelope ({side})",
                 )
+    if curve_ends is not None and len(curve_ends):
+        ax.plot(
+            curve_ends,
+            [float(corridor.mean_at(v)) for v in curve_ends],
+            "v",
+            color="tab:red",
+            ms=6,
+            ls="none",
+            label="a curve ends here (--extent all: the mean steps)",
+        )
+    if failure and failure.get("points"):
+        fx = np.array([p["x"] for p in failure["points"]], dtype=float)
+        fy = np.array([p["y"] for p in failure["points"]], dtype=float)
+        ax.plot(fx, fy, "X", color="tab:red", ms=7, ls="none", label="failure points")
+        if fx.size >= 2:
+            # covariance ellipse of (x, y): semi-axes 1 SD along its principal directions
+            vals, vecs = np.linalg.eigh(np.cov(fx, fy, ddof=1))
+            vals = np.clip(vals, 0.0, None)
+            angle = float(np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1])))
+            ax.add_patch(
+                Ellipse(
+                    (float(fx.mean()), float(fy.mean())),
+                    2.0 * float(np.sqrt(vals[1])),
+                    2.0 * float(np.sqrt(vals[0])),
+                    angle=angle,
+                    fill=False,
+                    color="tab:red",
+                    ls="--",
+                    label="failure 1-SD ellipse",
+                )
+            )
+    ax.autoscale(enable=True)
     method = corridor.build.get("method", "")
     ax.set_title(f"{corridor.name}: {len(scaled)} specimens, {method} corridor", fontsize=10)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)

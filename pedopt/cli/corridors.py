@@ -153,6 +153,28 @@ def register(p: argparse.ArgumentParser) -> None:
         metavar="X,Y",
         help="pick two columns by header name from wider specimen files",
     )
+    q.add_argument(
+        "--time-column",
+        default=None,
+        metavar="NAME",
+        help="with --columns DISPLACEMENT,Y and --abscissa deflection: the time column (ms, "
+        "after --time-scale); writes build/NAME/motion_table.csv, the mean "
+        "displacement-time for a rig's [motion] table_ms_mm",
+    )
+    q.add_argument(
+        "--time-scale",
+        type=positive_float,
+        default=1.0,
+        help="multiply the time column by this into ms (default 1)",
+    )
+    _preparation_arguments(q)
+    q.add_argument(
+        "--group-by",
+        default=None,
+        metavar="COLUMN",
+        help="one corridor per value of this metadata column (e.g. direction, speed, sex), "
+        "named CONFIGURATION_VALUE (value in lower case, other characters as _)",
+    )
     _output_arguments(q)
     _kind_arguments(q)
     _dialect_arguments(q)
@@ -166,6 +188,53 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 DEFAULT_OUT_DIR = "my_corridors"
+
+
+def _preparation_arguments(q: argparse.ArgumentParser) -> None:
+    q.add_argument(
+        "--contact-threshold",
+        type=positive_float,
+        default=None,
+        metavar="N",
+        help="align each curve at first contact: the signal (less its baseline) rises past "
+        "N (y unit after --y-scale) for the last time before its peak; contact is the last "
+        "sample before that at or below the baseline; x is shifted to 0 there and earlier "
+        "samples dropped (docs/bring-your-own-data.md)",
+    )
+    q.add_argument(
+        "--contact-baseline",
+        choices=["pre", "first", "none"],
+        default="pre",
+        help="with --contact-threshold: the offset removed from y: pre = median of the "
+        "samples before contact (default), first = the first sample, none = 0",
+    )
+    q.add_argument(
+        "--flip-y",
+        default=None,
+        metavar="IDS|all",
+        help="multiply y by -1 for these specimens (comma-separated ids) or all, before "
+        "anything else; curves still negative are refused",
+    )
+    q.add_argument(
+        "--cut-at-failure",
+        default=None,
+        metavar="peak|drop:K",
+        help="cut each curve at its failure point and keep it: peak = the largest y; "
+        "drop:K = the last peak before y first falls below it by K %% of the curve's peak",
+    )
+    q.add_argument(
+        "--moment-arm-mm",
+        type=positive_float,
+        default=None,
+        help="force corridors with --cut-at-failure: failure moment M = F x A / 1000 (Nm)",
+    )
+    q.add_argument(
+        "--rig",
+        default=None,
+        metavar="RIG.toml",
+        help="force corridors with --cut-at-failure: the moment arm from this rig's span and "
+        "loading (three-point a b / L; four-point a / 2 when centred)",
+    )
 
 
 def _output_arguments(q: argparse.ArgumentParser) -> None:
@@ -417,14 +486,15 @@ def _import(args: argparse.Namespace) -> int:
     return 0
 
 
-def _build(args: argparse.Namespace) -> int:
+def _build(args: argparse.Namespace) -> int:  # noqa: C901 - one print a line
     from pedopt import plotting
     from pedopt.corridors import Method, Reference, build_corridor, refuse_shipped_dir
+    from pedopt.corridors.build import Preparation, group_values
+    from pedopt.corridors.prepare import parse_flip, sanitise
     from pedopt.io import check_writable
 
     out_dir = refuse_shipped_dir(args.out_dir)
     check_writable(out_dir, option="--out-dir", folder=True)
-    replaced = _replaced(out_dir, args.configuration)
     if args.no_scaling:
         reference = Reference("none", None, args.reference_description)
     elif args.reference_mass_kg is not None:
@@ -446,47 +516,114 @@ def _build(args: argparse.Namespace) -> int:
         registration=args.registration,
         min_width=args.min_width,
     )
-    built = build_corridor(
-        args.specimens,
-        configuration=args.configuration,
-        segment=args.segment,
-        location=args.location,
-        ram_position=args.ram_position,
-        provenance="synthetic" if args.synthetic else "built",
-        out_dir=out_dir,
-        reference=reference,
-        citation=_citation(args, f"specimen curves in {args.specimens}"),
-        method=method,
-        quantity=args.quantity,
-        abscissa=args.abscissa,
-        metadata=args.metadata,
-        x_scale=args.x_scale,
-        y_scale=args.y_scale,
-        decimal=args.decimal,
-        separator=_SEPARATORS.get(args.separator) if args.separator else None,
-        columns=columns,
-        ram_speed_m_s=args.ram_speed_m_s,
-        failure_moment_Nm=args.failure_moment,
-        risk50_moment_Nm=args.risk50,
-        bottoming_out_mm=args.bottoming_out_mm,
-        notes=args.notes,
+    preparation = Preparation(
+        contact_threshold=args.contact_threshold,
+        contact_baseline=args.contact_baseline,
+        flip_y=parse_flip(args.flip_y),
+        cut_at_failure=args.cut_at_failure,
+        moment_arm_mm=args.moment_arm_mm,
+        rig=args.rig,
     )
+    groups: list[tuple[str, str] | None] = [None]
+    if args.group_by:
+        column = args.group_by.strip().lower()
+        groups = [(column, v) for v in group_values(args.specimens, column, args.metadata)]
+        print(
+            f"--group-by {column}: {len(groups)} group(s): "
+            + ", ".join(f"{args.configuration}_{sanitise(v)} ({v})" for _, v in groups)
+        )
+    citation = _citation(args, f"specimen curves in {args.specimens}")
+    for group in groups:
+        name = args.configuration if group is None else f"{args.configuration}_{sanitise(group[1])}"
+        replaced = _replaced(out_dir, name)
+        built = build_corridor(
+            args.specimens,
+            configuration=args.configuration,
+            segment=args.segment,
+            location=args.location,
+            ram_position=args.ram_position,
+            provenance="synthetic" if args.synthetic else "built",
+            out_dir=out_dir,
+            reference=reference,
+            citation=citation,
+            method=method,
+            quantity=args.quantity,
+            abscissa=args.abscissa,
+            metadata=args.metadata,
+            x_scale=args.x_scale,
+            y_scale=args.y_scale,
+            decimal=args.decimal,
+            separator=_SEPARATORS.get(args.separator) if args.separator else None,
+            columns=columns,
+            time_column=args.time_column,
+            time_scale=args.time_scale,
+            ram_speed_m_s=args.ram_speed_m_s,
+            failure_moment_Nm=args.failure_moment,
+            risk50_moment_Nm=args.risk50,
+            bottoming_out_mm=args.bottoming_out_mm,
+            notes=args.notes,
+            preparation=preparation,
+            group=group,
+        )
+        _report_build(built, reference.basis, group)
+        fig = plotting.plot_specimens(
+            built.scaled,
+            built.corridor,
+            arc=built.result,
+            prepared=built.prepared,
+            failure=built.failure,
+            curve_ends=built.curve_ends,
+        )
+        plot = plotting.save(fig, built.data_dir / "specimens.png")
+        for path in [*built.files, plot]:
+            print(f"wrote {path}")
+        if built.motion_table is not None:
+            print(
+                f"motion: in the rig file, [motion] table_ms_mm = "
+                f'"{built.motion_table.resolve()}" (or that file\'s path relative to the rig '
+                "file)"
+            )
+        _report_written(built.corridor, replaced, out_dir)
+    return 0
+
+
+def _report_build(built: object, basis: str, group: tuple[str, str] | None) -> None:
+    from pedopt.corridors import Built
+
+    assert isinstance(built, Built)
+    c = built.corridor
     excluded = [s.id for s in built.specimens if s.excluded]
     print(
-        f"{len(built.used)} specimen(s) used"
+        (f"{c.name} ({group[0]} = {group[1]}): " if group else "")
+        + f"{len(built.used)} specimen(s) used"
         + (f", {len(excluded)} excluded ({', '.join(excluded)})" if excluded else "")
-        + f"; scaled by {reference.basis}"
+        + f"; scaled by {basis}"
     )
     for sid, (lam, fx, fy) in built.factors.items():
-        print(f"  {sid}: lambda {lam:.4f}, x x {fx:.4f}, y x {fy:.4f}")
+        rec = built.prepared[sid]
+        line = f"  {sid}: lambda {lam:.4f}, x x {fx:.4f}, y x {fy:.4f}"
+        if rec.flipped:
+            line += "; y flipped"
+        if rec.contact is not None:
+            k = rec.contact
+            line += (
+                f"; contact at x {k.x_shift:.4g} {c.x_unit} (shifted to 0, "
+                f"{k.onset_index} pre-contact sample(s) dropped), baseline offset "
+                f"{k.baseline:.4g} {c.unit} removed"
+            )
+            if k.time_shift is not None:
+                line += f", time {k.time_shift:.4g} ms"
+        print(line)
+    for p in built.failure.get("points", []):
+        t = f", {p['time_ms']:.4g} ms" if "time_ms" in p else ""
+        print(
+            f"  {p['specimen']}: failure at {p['x']:.4g} {c.x_unit}, {p['y']:.4g} {c.unit}{t} "
+            f"(scaled): {p['moment_Nm']:.4g} Nm"
+        )
+    for line in built.extent_lines:
+        print(line)
     for line in built.notes:
         print(line)
-    fig = plotting.plot_specimens(built.scaled, built.corridor, arc=built.result)
-    plot = plotting.save(fig, built.data_dir / "specimens.png")
-    for path in [*built.files, plot]:
-        print(f"wrote {path}")
-    _report_written(built.corridor, replaced, out_dir)
-    return 0
 
 
 def _plot(args: argparse.Namespace) -> int:

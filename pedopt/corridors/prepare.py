@@ -35,7 +35,7 @@ from pedopt.errors import UserError
 
 BASELINES: tuple[str, ...] = ("pre", "first", "none")
 DEFAULT_BASELINE = "pre"
-FAILURE_SYNTAX = "peak or drop:K (K in % of the peak, 0 < K < 100)"
+FAILURE_SYNTAX = "peak or drop:K (K in % of the curve's peak, 0 < K < 100)"
 
 
 @dataclass(frozen=True)
@@ -153,15 +153,17 @@ def align_contact(
       falls back is skipped);
     - the **onset** is the last sample at or before the crossing with s <= 0 (the signal
       at or below its baseline level); if there is none, the first sample;
-    - b: ``none`` 0; ``first`` the first sample; ``pre`` the mean of the samples before
+    - b: ``none`` 0; ``first`` the first sample; ``pre`` the median of the samples before
       the onset, the onset first located with b = the median of the samples before the
-      crossing of y - y[0] (robust to the few rising samples just before that crossing),
-      then located again with the mean.
+      crossing of y - y[0], then located again with the final b (medians: robust to a
+      start-up spike and to the few rising samples just before the crossing).
 
     x is shifted by its value at the onset (a deflection channel's travel, or the time),
-    the time (if read) likewise, y by b; samples before the onset are dropped. The
-    onset is found to within about 3 noise SDs divided by the loading slope, plus a
-    sample.
+    the time (if read) likewise, y by b; samples before the onset are dropped. With
+    Gaussian noise of SD sigma and a loading slope k at contact, the onset found lies at
+    most about 3 sigma / k after the true one, and a few samples before it (the noise
+    stays above the baseline for n samples in a row with probability 2^-n): within
+    3 sigma / k + 8 samples in the tests.
     """
     if not (math.isfinite(threshold) and threshold > 0):
         raise UserError(f"--contact-threshold {threshold!r}; expected a positive number")
@@ -176,7 +178,7 @@ def align_contact(
         c0 = _crossing(y - y[0], threshold)
         b = float(np.median(y[: max(c0, 1)]))
         o0, _ = _onset(y - b, _crossing(y - b, threshold))
-        b = float(np.mean(y[: max(o0, 1)]))
+        b = float(np.median(y[: max(o0, 1)]))
     s = y - b
     if float(np.max(s)) < threshold:
         raise UserError(
@@ -223,7 +225,7 @@ def describe_failure(rule: tuple[str, float]) -> str:
         return "peak: the curve's largest y after contact"
     return (
         f"drop:{rule[1]:g}: the running maximum of y at the first sample where y has fallen "
-        f"{rule[1]:g} % below it"
+        f"below it by {rule[1]:g} % of the curve's largest y"
     )
 
 
@@ -231,16 +233,18 @@ def cut_at_failure(curve: Curve, rule: tuple[str, float]) -> tuple[Curve, Failur
     """The curve up to and including its failure sample, and that sample.
 
     ``peak``: the sample of largest y. ``drop:K``: scanning in test order, the first
-    sample where y <= (1 - K/100) x the largest y so far; the failure is that largest
-    y's sample (the last peak before the first drop of K %). A curve without such a drop
-    is returned whole, with None.
+    sample where y has fallen below the largest y so far by K % of the curve's largest
+    y; the failure is that running maximum's sample (the last peak before the first
+    drop). K is a fraction of the overall peak, not of the running maximum, so that the
+    noise of a curve's first samples is not taken for a fracture. A curve without such
+    a drop is returned whole, with None.
     """
     y = np.asarray(curve.y, float)
     if rule[0] == "peak":
         i = int(np.argmax(y))
     else:
         running = np.maximum.accumulate(y)
-        hit = np.nonzero((running > 0) & (y <= (1.0 - rule[1] / 100.0) * running))[0]
+        hit = np.nonzero(running - y >= rule[1] / 100.0 * float(np.max(y)))[0]
         if not hit.size:
             return curve, None
         i = int(np.argmax(y[: hit[0] + 1]))
