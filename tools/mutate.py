@@ -351,6 +351,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_objectives_known.py",),
         "f2's restraint ratio inverted (elastic over dynamic torque)",
     ),
+    Mutation(
+        "contact_onset_at_first_sample",
+        "pedopt/corridors/prepare.py",
+        "at = np.nonzero(s[: crossing + 1] <= 0.0)[0]",
+        "at = np.nonzero(s[: crossing + 1] <= -np.inf)[0]",
+        ("tests/test_build_prepare.py::test_onset_rule_on_noisy_curves_many_seeds",),
+        "contact alignment never moves the onset off the first sample",
+    ),
+    Mutation(
+        "failure_moment_sd_ddof0",
+        "pedopt/corridors/build.py",
+        '"moment_sd_Nm": float(moments.std(ddof=1)),',
+        '"moment_sd_Nm": float(moments.std(ddof=0)),',
+        ("tests/test_build_prepare.py::test_cut_at_failure_points_and_moment_arm",),
+        "the failure moments' SD in [build.failure] with ddof 0 instead of 1",
+    ),
+    Mutation(
+        "four_point_arm_full_force_per_nose",
+        "pedopt/corridors/prepare.py",
+        "r1 = 0.5 * (2.0 * span - u1 - u2) / span",
+        "r1 = (2.0 * span - u1 - u2) / span",
+        ("tests/test_build_prepare.py::test_moment_arm_from_rig_file",),
+        "the four-point moment arm with the whole force on each nose",
+    ),
 )
 
 
