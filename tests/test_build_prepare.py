@@ -346,3 +346,73 @@ def test_motion_table_from_a_decelerating_impactor(tmp_path: Path, capsys) -> No
     bad = base_argv(folder, out, "--failure-moment", "400", "--time-column", "time_ms")
     assert cli.main(bad) == 2
     assert "--time-column time_ms needs --columns" in capsys.readouterr().err
+
+
+def test_moment_time_corridor_failure_from_its_own_moments(tmp_path: Path, capsys) -> None:
+    rng = np.random.default_rng(31)
+    channels, peaks = {}, {}
+    for i in range(4):
+        peak = float(rng.uniform(250.0, 350.0))
+        t = np.arange(-2.0, 22.0, 0.02)  # ms, the recording starts 2 ms before the trigger
+        onset = float(rng.uniform(0.5, 2.0))
+        channels[f"M{i}"] = (t, 12.0 + peak * shape(t - onset) + 0.3 * rng.normal(size=t.size))
+        peaks[f"M{i}"] = peak
+    folder = write_folder(tmp_path / "spec", channels, header="time_ms,moment_Nm")
+    out = tmp_path / "out"
+    argv = ["corridors", "build", "--specimens", str(folder), "--configuration", "leg_mid_span"]
+    argv += ["--abscissa", "time", "--no-scaling", "--out-dir", str(out), "--synthetic"]
+    argv += ["--citation", "synthetic (test)", "--contact-threshold", "5", "--cut-at-failure"]
+    argv += ["peak"]
+    assert cli.main([*argv, "--moment-arm-mm", "75"]) == 2
+    assert "a moment corridor's y is the moment already" in capsys.readouterr().err
+    assert cli.main(argv) == 0
+    f = sidecar(out, "leg_mid_span")["build"]["failure"]
+    assert f["moment_method"].startswith("the moment at failure")
+    for p in f["points"]:
+        assert p["time_ms"] == p["x"] and p["moment_Nm"] == p["y"]
+        assert p["y"] == pytest.approx(peaks[p["specimen"]], abs=1.5)
+        assert p["x"] == pytest.approx(FAIL_U_MM, abs=0.3)
+    c = load_corridor(out / "leg_mid_span.csv")
+    assert c.failure_moment_Nm == pytest.approx(f["moment_mean_Nm"])
+    assert c.x[0] == 0.0 and c.mean[0] == pytest.approx(0.0, abs=1.0)
+
+
+def test_specimens_plot_shows_every_curve_in_full(series, tmp_path: Path) -> None:
+    from pedopt import plotting
+    from pedopt.corridors import Reference, build_corridor
+    from pedopt.corridors.build import Preparation
+
+    folder, _ = series
+    built = build_corridor(
+        folder,
+        configuration="femur_ap",
+        segment="femur",
+        location="mid_span",
+        ram_position=0.5,
+        out_dir=tmp_path / "out",
+        reference=Reference("none"),
+        citation="synthetic (test)",
+        quantity="force",
+        bottoming_out_mm=0.0,
+        provenance="synthetic",
+        preparation=Preparation(
+            contact_threshold=THRESHOLD_N, cut_at_failure="drop:30", moment_arm_mm=75.0
+        ),
+    )
+    fig = plotting.plot_specimens(
+        built.scaled, built.corridor, prepared=built.prepared, failure=built.failure
+    )
+    ax = fig.axes[0]
+    lo, hi = ax.get_xlim()
+    full = [r.full.x for r in built.prepared.values()]
+    # the pre-contact samples (negative x) and the post-fracture part are on the axes
+    assert lo <= min(x.min() for x in full) < 0 and hi >= max(x.max() for x in full)
+    assert hi > built.corridor.max_x + 5.0
+    grey = [ln for ln in ax.lines if ln.get_color() == "0.72"]
+    assert len(grey) == len(built.prepared)
+    (ellipse,) = ax.patches[-1:]
+    fx = np.array([p["x"] for p in built.failure["points"]])
+    fy = np.array([p["y"] for p in built.failure["points"]])
+    vals = np.linalg.eigvalsh(np.cov(fx, fy, ddof=1))
+    assert sorted([ellipse.width, ellipse.height]) == pytest.approx(sorted(2 * np.sqrt(vals)))
+    assert ellipse.center == pytest.approx((fx.mean(), fy.mean()))
