@@ -416,3 +416,16 @@ def test_specimens_plot_shows_every_curve_in_full(series, tmp_path: Path) -> Non
     vals = np.linalg.eigvalsh(np.cov(fx, fy, ddof=1))
     assert sorted([ellipse.width, ellipse.height]) == pytest.approx(sorted(2 * np.sqrt(vals)))
     assert ellipse.center == pytest.approx((fx.mean(), fy.mean()))
+
+
+def test_metadata_alias_beside_its_column_and_two_aliases(tmp_path: Path) -> None:
+    from pedopt.corridors import CorridorError
+    from pedopt.corridors.specimens import read_metadata
+
+    path = tmp_path / "m.csv"
+    path.write_text("specimen,id,mass_kg\nA,17,70\n")
+    rows, ignored, renamed = read_metadata(path)
+    assert ignored == ["id"] and renamed == [] and rows["A"]["mass_kg"] == 70.0
+    path.write_text("specimen,body_mass_kg,weight_kg\nA,70,71\n")
+    with pytest.raises(CorridorError, match="'body_mass_kg' and 'weight_kg' both give mass_kg"):
+        read_metadata(path)

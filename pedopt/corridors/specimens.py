@@ -159,14 +159,20 @@ def _number(path: Path, lineno: int, column: str, text: str, decimal: str) -> fl
 
 
 def _canonical_header(path: Path, header: list[str]) -> tuple[list[str], list[str]]:
-    """Header with aliases replaced by their metadata column, and a note per alias used."""
+    """Header with aliases replaced by their metadata column, and a note per alias used.
+
+    An alias beside its column itself (``id`` beside ``specimen``) stays an other column.
+    """
     out, notes = [], []
     for h in header:
-        name = ALIASES.get(h, h)
+        name = h if h in METADATA_COLUMNS or ALIASES.get(h, h) in header else ALIASES.get(h, h)
         if name != h:
-            if name in header or name in out:
+            if name in out:
+                first = header[out.index(name)]
                 raise CorridorError(
-                    path, f"columns '{h}' and '{name}' both give {name}; expected one", row="header"
+                    path,
+                    f"columns '{first}' and '{h}' both give {name}; expected one",
+                    row="header",
                 )
             unit = " (kg assumed: the header names no unit)" if h == "mass" else ""
             unit = " (mm assumed: the header names no unit)" if h == "length" else unit
