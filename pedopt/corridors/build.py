@@ -375,21 +375,23 @@ def _extent(
     prepared: dict[str, Prepared],
     x_unit: str,
     extent: str,
-) -> list[str]:
-    """One line per curve: how much of it lies inside the corridor (records used_range)."""
-    lines = []
+) -> tuple[list[str], list[float]]:
+    """One line per curve on how much of it lies inside the corridor, and the fraction
+    left out of each (records each ``used_range``)."""
+    lines, fractions = [], []
     for (sid, rec), row in zip(prepared.items(), result.curves, strict=True):
         inside = result.x[np.isfinite(row)]
         lo, hi = (float(inside.min()), float(inside.max())) if inside.size else (0.0, 0.0)
         rec.used_range = (lo, hi)
         x0, x1 = float(rec.used.x[0]), float(np.max(rec.used.x))
         length = x1 - x0
-        dropped = 100.0 * (1.0 - (hi - lo) / length) if length > 0 else 0.0
+        fractions.append(1.0 - (hi - lo) / length if length > 0 else 0.0)
+        dropped = 100.0 * fractions[-1]
         lines.append(
             f"  {sid}: {hi - lo:.3g} of {length:.3g} {x_unit} used ({dropped:.0f} % dropped "
             f"by --extent {extent})"
         )
-    return lines
+    return lines, fractions
 
 
 def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per option of `corridors build`
@@ -551,12 +553,7 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
             f"Curves contributing per point: {int(result.count.max())} down to "
             f"{int(result.count.min())} (build/{name}/corridor_points.csv)."
         )
-        extent_lines = _extent(result, prepared, x_unit, method.extent)
-        fractions = [
-            1.0 - (r.used_range[1] - r.used_range[0]) / max(np.ptp(r.used.x), 1e-300)
-            for r in prepared.values()
-            if r.used_range is not None
-        ]
+        extent_lines, fractions = _extent(result, prepared, x_unit, method.extent)
         extra.append(
             f"--extent {method.extent}: the corridor runs {_fmt(float(result.x[0]))}-"
             f"{_fmt(float(result.x[-1]))} {x_unit}; {100 * min(fractions):.0f}-"
