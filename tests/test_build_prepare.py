@@ -126,7 +126,9 @@ def test_onset_rule_on_noisy_curves_many_seeds() -> None:
         aligned, contact = align_contact(Curve(x, y), THRESHOLD_N, "pre")
         err = abs(contact.x_shift - onset)
         assert err <= onset_tolerance(peak), (seed, err)
-        assert abs(contact.baseline - offset) < 3.0
+        # the median of n pre-contact samples: SE 1.2533 sigma / sqrt(n); 4 SE allowed
+        se = 1.2533 * NOISE_N / np.sqrt(contact.onset_index)
+        assert abs(contact.baseline - offset) <= 4.0 * se, (seed, contact.baseline - offset)
         assert aligned.x[0] == 0.0 and np.all(np.diff(aligned.x) > 0)
         worst = max(worst, err / onset_tolerance(peak))
     assert worst > 0  # the noise moved some onsets: the tolerance is exercised
