@@ -80,7 +80,8 @@ def test_contact_alignment_recovers_onset_and_offset(
         assert abs(rec["contact_shift_mm"] - onset) <= onset_tolerance(peak), rec
         # the median of ~40-120 pre-contact samples of SD 5 N
         assert abs(rec["baseline_offset_N"] - offset) < 2.5, rec
-        assert rec["pre_contact_samples"] == pytest.approx(onset / STEP_MM, abs=6)
+        n_tol = onset_tolerance(peak) / STEP_MM + 1  # the onset tolerance in samples
+        assert rec["pre_contact_samples"] == pytest.approx(onset / STEP_MM, abs=n_tol)
         assert f"{rec['id']}: lambda" in text and "contact at x" in text
     c = load_corridor(out / "femur_ap.csv")
     assert c.x[0] == 0.0
