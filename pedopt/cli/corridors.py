@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from pedopt.cli.common import positive_float
 from pedopt.errors import UserError
-from pedopt.vocab import CONFIGURATIONS, PROVENANCES
+from pedopt.vocab import CONFIGURATIONS, LOCATIONS, PROVENANCES
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -20,7 +21,12 @@ def register(p: argparse.ArgumentParser) -> None:
     q.set_defaults(func=_check)
 
     q = sub.add_parser("show", help="table of corridors with their key numbers and provenance")
-    q.add_argument("name", nargs="?", default=None, help="one configuration (default: all)")
+    q.add_argument(
+        "name",
+        nargs="?",
+        default=None,
+        help="one configuration, the paper's or a study's own (default: all in the folder)",
+    )
     q.add_argument("--dir", default=None, help=dir_help)
     q.set_defaults(func=_show)
 
@@ -43,7 +49,19 @@ def register(p: argparse.ArgumentParser) -> None:
         help="with --curves: the names of the average, upper and lower datasets "
         "(case-insensitive; default average,upper,lower)",
     )
-    q.add_argument("--configuration", required=True, choices=list(CONFIGURATIONS))
+    q.add_argument(
+        "--configuration",
+        required=True,
+        metavar="NAME",
+        help=f"one of the paper's ({', '.join(CONFIGURATIONS)}) or a study's own name",
+    )
+    _own_configuration_arguments(q)
+    q.add_argument(
+        "--study",
+        metavar="STUDY.toml",
+        help="take segment, location and ram position (and, unless given, the ram speed) "
+        "from this study's configuration NAME and its rig",
+    )
     _output_arguments(q)
     _kind_arguments(q)
     _dialect_arguments(q)
@@ -65,7 +83,8 @@ def register(p: argparse.ArgumentParser) -> None:
     )
     _sidecar_arguments(q)
     q.add_argument("--provenance", choices=list(PROVENANCES), default="digitized")
-    q.set_defaults(func=_import)
+    _trust_units_argument(q)
+    q.set_defaults(func=_import, ram_speed_m_s=None)
 
     q = sub.add_parser(
         "build", help="build a corridor from specimen curves (point-wise or arc-length)"
@@ -88,16 +107,7 @@ def register(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help=f"one of the paper's ({', '.join(CONFIGURATIONS)}) or a study's own name",
     )
-    q.add_argument("--segment", help="the specimen's segment (a study's own configuration)")
-    q.add_argument(
-        "--location", help="where it is loaded, e.g. mid_span or four_point (own configuration)"
-    )
-    q.add_argument(
-        "--ram-position",
-        type=float,
-        help="loading centre as a fraction of the span from the proximal support "
-        "(own configuration)",
-    )
+    _own_configuration_arguments(q)
     q.add_argument(
         "--synthetic",
         action="store_true",
@@ -157,6 +167,7 @@ def register(p: argparse.ArgumentParser) -> None:
     _kind_arguments(q)
     _dialect_arguments(q)
     _sidecar_arguments(q)
+    _trust_units_argument(q)
     q.set_defaults(func=_build)
 
     q = sub.add_parser("plot", help="plot all corridors to a PNG")
@@ -166,6 +177,29 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 DEFAULT_OUT_DIR = "my_corridors"
+DEFAULT_RAM_SPEED_M_S = 1.5  # pedopt.corridors.units.DEFAULT_RAM_SPEED_M_S (no import: fast help)
+
+
+def _own_configuration_arguments(q: argparse.ArgumentParser) -> None:
+    q.add_argument("--segment", help="the specimen's segment (a study's own configuration)")
+    q.add_argument(
+        "--location", help="where it is loaded, e.g. mid_span or four_point (own configuration)"
+    )
+    q.add_argument(
+        "--ram-position",
+        type=float,
+        help="loading centre as a fraction of the span from the proximal support "
+        "(own configuration)",
+    )
+
+
+def _trust_units_argument(q: argparse.ArgumentParser) -> None:
+    q.add_argument(
+        "--trust-units",
+        action="store_true",
+        help="do not refuse curves whose units look implausible: warn, say so in the "
+        "sidecar's notes and mark it trust_units = true (so check and show load it)",
+    )
 
 
 def _output_arguments(q: argparse.ArgumentParser) -> None:
@@ -230,7 +264,14 @@ def _sidecar_arguments(q: argparse.ArgumentParser) -> None:
         default=None,
         help="failure (peak) segment moment, Nm (default for moment corridors: from the data)",
     )
-    q.add_argument("--ram-speed-m-s", type=positive_float, default=1.5)
+    q.add_argument(
+        "--ram-speed-m-s",
+        type=positive_float,
+        default=DEFAULT_RAM_SPEED_M_S,
+        help="the test's ram/impactor speed, m/s; a time curve's duration x speed must be a "
+        "plausible travel, 1-200 mm (default 1.5, the Ivarsson tests'; import --study: the "
+        "rig's)",
+    )
     q.add_argument("--notes", default="")
 
 
@@ -255,7 +296,8 @@ def _check(args: argparse.Namespace) -> int:
 
     corridors = check_corridors(_dir_arg(args))
     for c in corridors:
-        print(f"OK  {c.source_path}  {c.name}  provenance={c.provenance}")
+        trusted = "  units not checked (trust_units = true)" if c.trust_units else ""
+        print(f"OK  {c.source_path}  {c.name}  provenance={c.provenance}{trusted}")
     for line in provenance_warnings(corridors):
         print(line)
     return 0
@@ -266,11 +308,14 @@ def _show(args: argparse.Namespace) -> int:
 
     directory = _dir_arg(args)
     if args.name:
-        if args.name not in CONFIGURATIONS:
+        path = directory / f"{args.name}.csv"
+        if not path.is_file():
+            held = sorted(p.stem for p in directory.glob("*.csv")) if directory.is_dir() else []
             raise UserError(
-                f"unknown configuration '{args.name}'; expected one of {', '.join(CONFIGURATIONS)}"
+                f"no corridor '{args.name}' in {directory}; it holds "
+                + (", ".join(held) if held else "no corridor files")
             )
-        corridors = [load_corridor(directory / f"{args.name}.csv")]
+        corridors = [load_corridor(path)]
     else:
         corridors = check_corridors(directory)
     warnings = provenance_warnings(corridors)
@@ -369,11 +414,94 @@ def _curve_files(args: argparse.Namespace) -> tuple[list[str], list[str] | None]
     return three, None
 
 
+def _warn_untrusted(notes: str) -> None:
+    """Print each unit refusal that --trust-units overrode as a warning."""
+    from pedopt.corridors.format import TRUST_UNITS_NOTE
+
+    for part in notes.split(TRUST_UNITS_NOTE + ": ")[1:]:
+        print(f"pedopt: warning: {TRUST_UNITS_NOTE}: {part.strip()}", file=sys.stderr)
+
+
+def _study_geometry(study_file: str, name: str) -> dict[str, Any]:
+    """Segment, location, ram position and ram speed of a study's configuration ``name``.
+
+    The segment is the study model's; the position the configuration's ``position`` or else
+    its rig's ``[loading] position``; the location the configuration's, else the rig's
+    named position, ``four_point`` for a four-point rig, or the paper's location at that
+    fraction of the span, else the rig's loading kind; the speed the rig's ``[motion]
+    speed_m_s`` (None for a motion table).
+    """
+    from pedopt.config import load_toml
+    from pedopt.model.segment import load_segment
+    from pedopt.sim.rig import load_rig_spec
+    from pedopt.study import study_path
+
+    path = study_path(study_file)
+    raw = load_toml(path)
+    items = raw.get("configurations")
+    names = [str(i.get("name")) for i in items] if isinstance(items, list) else []
+    if name not in names:
+        raise UserError(
+            f"{path}: no configuration '{name}'; the study has "
+            + (", ".join(names) if names else "no [[configurations]]")
+        )
+    item = items[names.index(name)]
+
+    def resolve(value: Any, where: str) -> Path:
+        if not isinstance(value, str) or not value.strip():
+            raise UserError(f"{path}: {where} {value!r}; expected a file path")
+        return path.parent / value if not Path(value).is_absolute() else Path(value)
+
+    if "model" not in raw:
+        raise UserError(f'{path}: no model; expected model = "MODEL.toml"')
+    model_file = resolve(raw["model"], "model")
+    segment = load_segment(model_file.stem, model_file).segment
+    rig_value = item.get("rig", raw.get("rig"))
+    if rig_value is None:
+        raise UserError(f"{path}: configuration '{name}' has no rig (nor the study)")
+    spec = load_rig_spec(resolve(rig_value, "rig"))
+    location = str(item.get("location", ""))
+    position = item.get("position", spec.position)
+    if position == "corridor":
+        position = location
+    if isinstance(position, str):
+        if position not in LOCATIONS:
+            raise UserError(
+                f"{path}: configuration '{name}' loads at {position!r}; expected a fraction "
+                f"of the span or one of {', '.join(LOCATIONS)}"
+            )
+        location = location or position
+        position = LOCATIONS[position]
+    if not location:
+        near = [k for k, v in LOCATIONS.items() if abs(v - float(position)) <= 1e-3]
+        location = "four_point" if spec.loading == "four_point" else (near or [spec.loading])[0]
+    return {
+        "segment": segment,
+        "location": location,
+        "ram_position": float(position),
+        "speed": spec.speed_m_s,
+    }
+
+
+def _import_geometry(args: argparse.Namespace) -> dict[str, Any]:
+    """segment, location, ram_position and ram_speed_m_s of an import (options over study)."""
+    given = {"segment": args.segment, "location": args.location, "ram_position": args.ram_position}
+    speed = args.ram_speed_m_s
+    if args.study:
+        found = _study_geometry(args.study, args.configuration)
+        given = {k: found[k] if v is None else v for k, v in given.items()}
+        if speed is None:
+            speed = found["speed"]
+    given["ram_speed_m_s"] = DEFAULT_RAM_SPEED_M_S if speed is None else speed
+    return given
+
+
 def _import(args: argparse.Namespace) -> int:
     from pedopt.corridors import import_digitized, refuse_shipped_dir
     from pedopt.io import check_writable
 
     files, datasets = _curve_files(args)
+    geometry = _import_geometry(args)
     out_dir = refuse_shipped_dir(args.out_dir)
     check_writable(out_dir, option="--out-dir", folder=True)
     replaced = _replaced(out_dir, args.configuration)
@@ -401,9 +529,11 @@ def _import(args: argparse.Namespace) -> int:
         failure_moment_Nm=args.failure_moment,
         risk50_moment_Nm=args.risk50,
         bottoming_out_mm=args.bottoming_out_mm,
-        ram_speed_m_s=args.ram_speed_m_s,
         notes=args.notes,
+        trust_units=args.trust_units,
+        **geometry,
     )
+    _warn_untrusted(result.corridor.notes)
     for i, (label, dialect) in enumerate(result.dialects.items()):
         dataset = f" (dataset {datasets[i]!r})" if datasets else ""
         print(f"read {label}: {files[i]}{dataset} ({dialect.describe()})")
@@ -470,7 +600,9 @@ def _build(args: argparse.Namespace) -> int:
         risk50_moment_Nm=args.risk50,
         bottoming_out_mm=args.bottoming_out_mm,
         notes=args.notes,
+        trust_units=args.trust_units,
     )
+    _warn_untrusted(" ".join(built.notes))
     excluded = [s.id for s in built.specimens if s.excluded]
     print(
         f"{len(built.used)} specimen(s) used"

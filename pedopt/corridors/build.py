@@ -28,6 +28,7 @@ from pedopt.corridors.format import (
     BUILD_METHODS,
     KNOWN_CONFIGURATIONS,
     RAM_POSITION,
+    TRUST_UNITS_NOTE,
     Corridor,
     CorridorError,
     _fmt,
@@ -41,6 +42,7 @@ from pedopt.corridors.units import (
     DEFAULT_QUANTITY,
     QUANTITIES,
     check_kind,
+    plausibility_problem,
     value_columns,
     x_column,
 )
@@ -210,6 +212,7 @@ def build_corridor(  # noqa: C901, PLR0913 - one keyword per option of `corridor
     location: str | None = None,
     ram_position: float | None = None,
     provenance: str = "built",
+    trust_units: bool = False,
 ) -> Built:
     """Build one configuration's corridor from the specimen curves in ``specimen_dir``.
 
@@ -220,7 +223,9 @@ def build_corridor(  # noqa: C901, PLR0913 - one keyword per option of `corridor
     must be neither the shipped ``corridors/`` folder nor the specimen folder. A shipped
     configuration name fixes ``segment``, ``location`` and ``ram_position``; any other
     (a study's own test) must state them. ``provenance`` is ``built`` for measured
-    specimen curves, ``synthetic`` for generated ones (examples, tests).
+    specimen curves, ``synthetic`` for generated ones (examples, tests). ``trust_units``
+    (``--trust-units``) turns the unit plausibility refusals into notes
+    (:data:`~pedopt.corridors.format.TRUST_UNITS_NOTE`) and marks the sidecar.
     """
     if provenance not in ("built", "synthetic"):
         raise UserError(f"provenance {provenance!r}; expected 'built' or 'synthetic'")
@@ -246,6 +251,7 @@ def build_corridor(  # noqa: C901, PLR0913 - one keyword per option of `corridor
             f"a {quantity} corridor needs the failure moment (--failure-moment, a segment "
             f"moment in Nm): the peak of a {quantity} curve is not a moment"
         )
+    untrusted: list[str] | None = [] if trust_units else None
     specimens, ignored = read_specimens(
         specimen_dir,
         quantity=quantity,
@@ -256,6 +262,8 @@ def build_corridor(  # noqa: C901, PLR0913 - one keyword per option of `corridor
         decimal=decimal,
         separator=separator,
         columns=columns,
+        ram_speed_m_s=ram_speed_m_s,
+        trust_units=untrusted,
     )
     used = [s for s in specimens if not s.excluded]
     if len(used) < 2:
@@ -345,6 +353,17 @@ def build_corridor(  # noqa: C901, PLR0913 - one keyword per option of `corridor
     )
     if ignored:
         extra.append(f"Ignored metadata columns: {', '.join(ignored)}.")
+    if untrusted == []:  # --trust-units: the corridor too, a shared extent can be shorter
+        problem = plausibility_problem(
+            f"{configuration} corridor",
+            grid["x"],
+            grid["mean"],
+            quantity,
+            abscissa,
+            ram_speed_m_s=ram_speed_m_s,
+        )
+        untrusted += [problem] if problem else []
+    extra += [f"{TRUST_UNITS_NOTE}: {problem}." for problem in untrusted or []]
     build_table = {
         "method": method.name,
         "tool": "pedopt corridors build",
@@ -377,6 +396,7 @@ def build_corridor(  # noqa: C901, PLR0913 - one keyword per option of `corridor
             provenance=provenance,
             notes=all_notes,
             build=build_table,
+            trust_units=bool(untrusted),
         )
     except CorridorError as exc:
         raise UserError(

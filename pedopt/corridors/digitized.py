@@ -24,6 +24,7 @@ import numpy as np
 from pedopt.corridors.format import (
     KNOWN_CONFIGURATIONS,
     RAM_POSITION,
+    TRUST_UNITS_NOTE,
     Corridor,
     CorridorError,
     _fmt,
@@ -35,9 +36,11 @@ from pedopt.corridors.units import (
     ABSCISSAE,
     DEFAULT_ABSCISSA,
     DEFAULT_QUANTITY,
+    DEFAULT_RAM_SPEED_M_S,
     QUANTITIES,
     check_kind,
     check_plausible,
+    plausibility_problem,
 )
 from pedopt.errors import UserError
 
@@ -200,7 +203,11 @@ def _read_curves(
         curves, dialects = {}, {}
         for label, path in paths.items():
             x, y, dialects[label] = read_xy(
-                path, label=f"{label} curve", decimal=decimal, separator=separator
+                path,
+                label=f"{label} curve",
+                decimal=decimal,
+                separator=separator,
+                columns_option=None,
             )
             curves[label] = (x, y)
         return curves, dialects
@@ -244,9 +251,13 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
     grid_step: float = DEFAULT_GRID_STEP,
     provenance: str = "digitized",
     failure_moment_Nm: float | None = None,
-    ram_speed_m_s: float = 1.5,
+    ram_speed_m_s: float = DEFAULT_RAM_SPEED_M_S,
     notes: str = "",
     datasets: Sequence[str] | None = None,
+    segment: str | None = None,
+    location: str | None = None,
+    ram_position: float | None = None,
+    trust_units: bool = False,
 ) -> Imported:
     """Import three digitised curves (average, upper, lower) as one corridor in ``out_dir``.
 
@@ -263,14 +274,22 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
     ``out_dir`` must not be the shipped ``corridors/`` folder. Writes CSV and sidecar
     atomically. With ``datasets`` (average, upper, lower names) the three curves come from
     one file of named curves side by side (:func:`~pedopt.corridors.readers.read_datasets`),
-    given as all three paths.
+    given as all three paths. A shipped configuration name fixes ``segment``, ``location``
+    and ``ram_position``; any other (a study's own test) must state them. A time curve's
+    units are judged at ``ram_speed_m_s``; ``trust_units`` (``--trust-units``) turns the
+    unit refusals into notes (:data:`~pedopt.corridors.format.TRUST_UNITS_NOTE`) and
+    marks the sidecar ``trust_units = true``.
     """
     check_kind(quantity, abscissa)
-    if configuration not in KNOWN_CONFIGURATIONS:
-        raise CorridorError(
-            f"<import {configuration}>",
-            f"unknown configuration '{configuration}'; expected one of "
-            f"{', '.join(KNOWN_CONFIGURATIONS)}",
+    if configuration in KNOWN_CONFIGURATIONS:
+        segment, location = KNOWN_CONFIGURATIONS[configuration]
+        ram_position = RAM_POSITION[location]
+    elif segment is None or location is None or ram_position is None:
+        raise UserError(
+            f"configuration '{configuration}' is not one of the paper's "
+            f"({', '.join(KNOWN_CONFIGURATIONS)}); give --segment, --location and "
+            "--ram-position for a test of your own, or --study STUDY.toml to take them from "
+            "the study's configuration of that name"
         )
     out_dir = refuse_shipped_dir(out_dir)
     for name, v in (("grid_step", grid_step), ("x_scale", x_scale), ("y_scale", y_scale)):
@@ -285,10 +304,22 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
     paths = {"average": Path(average_csv), "upper": Path(upper_csv), "lower": Path(lower_csv)}
     raw, dialects = _read_curves(paths, datasets, decimal=decimal, separator=separator)
     curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    untrusted: list[str] = []
     for label, path in paths.items():
         x, y = raw[label]
         x, y = sorted_unique(path, x * x_scale, y * y_scale, f"{label} curve")
-        check_plausible(path, x, y, quantity, abscissa)
+        problem = check_plausible(
+            path,
+            x,
+            y,
+            quantity,
+            abscissa,
+            ram_speed_m_s=ram_speed_m_s,
+            x_scale=x_scale,
+            y_scale=y_scale,
+            trust=trust_units,
+        )
+        untrusted += [problem] if problem else []
         curves[label] = (x, y)
     start = max(0.0, max(float(x[0]) for x, _ in curves.values()))
     end = min(float(x[-1]) for x, _ in curves.values())
@@ -324,7 +355,17 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
             "bottoming_out_mm not given: estimated as the knot of a two-line fit to the "
             "average (pedopt.corridors.estimate_bottoming_out_mm)."
         )
-    segment, location = KNOWN_CONFIGURATIONS[configuration]
+    if trust_units and not untrusted:  # the common range can be shorter than each curve
+        problem = plausibility_problem(
+            f"{configuration} corridor",
+            grid,
+            res["average"],
+            quantity,
+            abscissa,
+            ram_speed_m_s=ram_speed_m_s,
+        )
+        untrusted += [problem] if problem else []
+    extra += [f"{TRUST_UNITS_NOTE}: {problem}." for problem in untrusted]
     src_note = "Imported with pedopt.corridors.import_digitized from " + ", ".join(
         f"{k}={p.name} ({dialects[k].describe()})" for k, p in paths.items()
     )
@@ -347,12 +388,13 @@ def import_digitized(  # noqa: PLR0913 - one keyword per option of `corridors im
         quantity=quantity,
         abscissa=abscissa,
         ram_speed_m_s=float(ram_speed_m_s),
-        ram_position=RAM_POSITION[location],
+        ram_position=float(ram_position),
         failure_moment_Nm=float(failure_moment_Nm),
         risk50_moment_Nm=float(risk50_moment_Nm),
         bottoming_out_mm=float(bottoming_out_mm),
         citation=citation,
         provenance=provenance,
         notes=all_notes,
+        trust_units=bool(untrusted),
     )
     return Imported(write_corridor(corridor, out_dir), repairs, dialects)

@@ -22,7 +22,12 @@ first contact). On disk it is a pair of files with the configuration's name as s
     (``deflection`` | ``time``; absent means ``deflection``), which the CSV header must
     match, ``notes``, a ``[sources]`` table (key -> where the number came from) and, for
     ``built`` corridors (required there), a ``[build]`` table: method, parameters,
-    reference subject and every specimen with its scale factor.
+    reference subject and every specimen with its scale factor; ``trust_units = true`` when
+    the units failed the plausibility check and ``--trust-units`` overrode it (loading then
+    does not refuse them; the notes say what the check said).
+
+The units are checked for plausibility (:func:`~pedopt.corridors.units.check_plausible`):
+a time corridor's duration times its ``ram_speed_m_s`` must be a plausible ram travel.
 
 The failure and 50%-risk values are segment moments whatever the corridor's quantity (the
 injury criterion reads moments), and ``bottoming_out_mm`` is a deflection; for a time
@@ -84,7 +89,16 @@ REQUIRED_KEYS: tuple[str, ...] = (
     "citation",
     "provenance",
 )
-OPTIONAL_KEYS: tuple[str, ...] = ("quantity", "abscissa", "notes", "sources", "build")
+OPTIONAL_KEYS: tuple[str, ...] = (
+    "quantity",
+    "abscissa",
+    "notes",
+    "sources",
+    "build",
+    "trust_units",
+)
+TRUST_UNITS_NOTE = "units not checked (--trust-units)"
+"""How a corridor's notes begin each unit refusal that ``--trust-units`` overrode."""
 _NUMERIC_KEYS: tuple[str, ...] = (
     "ram_speed_m_s",
     "ram_position",
@@ -179,6 +193,8 @@ class Corridor:
     :data:`KNOWN_CONFIGURATIONS`). ``deflection_mm``/``mean_Nm``/``lower_Nm``/``upper_Nm``
     are the moment-deflection names of the same arrays, kept for the callers written for
     that kind (for a time corridor ``deflection_mm`` is the ram travel at each time).
+    ``trust_units``: its units failed the plausibility check and the user vouched for them
+    (``--trust-units``), so loading does not refuse them (sidecar ``trust_units = true``).
     """
 
     name: str
@@ -201,6 +217,7 @@ class Corridor:
     quantity: str = DEFAULT_QUANTITY
     abscissa: str = DEFAULT_ABSCISSA
     build: dict[str, Any] = field(default_factory=dict)
+    trust_units: bool = False
 
     def __post_init__(self) -> None:
         for name in _ARRAYS:
@@ -368,6 +385,8 @@ class Corridor:
             out["sources"] = dict(self.sources)
         if self.build:
             out["build"] = dict(self.build)
+        if self.trust_units:  # written only when set: other sidecars stay byte-identical
+            out["trust_units"] = True
         return out
 
     def to_frame(self) -> pd.DataFrame:
@@ -534,6 +553,10 @@ def _check_sidecar(display: str, data: Mapping[str, Any]) -> dict[str, Any]:  # 
             raise CorridorError(display, f"{data[key]!r} is not a non-empty string", key=key)
     if "notes" in data and not isinstance(data["notes"], str):
         raise CorridorError(display, f"{data['notes']!r} is not a string", key="notes")
+    if "trust_units" in data and not isinstance(data["trust_units"], bool):
+        raise CorridorError(
+            display, f"{data['trust_units']!r}; expected true or false", key="trust_units"
+        )
     for key, allowed in (("quantity", QUANTITIES), ("abscissa", ABSCISSAE)):
         if key in data and data[key] not in allowed:
             raise CorridorError(
@@ -755,8 +778,16 @@ def load_corridor(csv_path: str | os.PathLike[str]) -> Corridor:
     )
     arrays = _parse_csv_text(csv_path.read_text(encoding="utf-8"), str(csv_path), columns, note)
     # the units first: a corridor in metres breaks every later rule, for that one reason
+    # (unless the user vouched for them: trust_units, written by --trust-units)
     check_plausible(
-        csv_path, arrays[columns[0]], arrays[columns[1]], quantity, abscissa, stored=True
+        csv_path,
+        arrays[columns[0]],
+        arrays[columns[1]],
+        quantity,
+        abscissa,
+        ram_speed_m_s=float(meta["ram_speed_m_s"]),
+        stored=True,
+        trust=bool(meta.get("trust_units", False)),
     )
     _check_cross(str(toml_path), meta, arrays[columns[0]])
     return Corridor(
@@ -780,6 +811,7 @@ def load_corridor(csv_path: str | os.PathLike[str]) -> Corridor:
         quantity=quantity,
         abscissa=abscissa,
         build=dict(meta.get("build", {})),
+        trust_units=bool(meta.get("trust_units", False)),
     )
 
 
@@ -891,6 +923,16 @@ def write_corridor(corridor: Corridor, out_dir: str | os.PathLike[str]) -> Corri
     arrays = _parse_csv_text(text, str(csv_path), corridor.columns)
     _check_cross(
         str(csv_path.with_suffix(".toml")), corridor.sidecar_dict(), arrays[corridor.columns[0]]
+    )
+    check_plausible(
+        csv_path,
+        arrays[corridor.columns[0]],
+        arrays[corridor.columns[1]],
+        corridor.quantity,
+        corridor.abscissa,
+        ram_speed_m_s=corridor.ram_speed_m_s,
+        stored=True,
+        trust=corridor.trust_units,
     )
     atomic_write_csv(csv_path, frame, float_format=_CSV_FLOAT_FORMAT, lineterminator="\n")
     atomic_write_text(csv_path.with_suffix(".toml"), _sidecar_text(corridor))

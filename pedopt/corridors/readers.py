@@ -232,6 +232,35 @@ def read_table(
     return Table(path, header, values, [n for n, _ in data], dialect, titles)
 
 
+def _width_problem(table: Table, width: int, option: str | None) -> str:
+    """Why a curve file with ``width`` columns is not an x,y file, and what to pass.
+
+    A header naming the columns means a wider export (time, force, displacement, ...):
+    the fix is to pick two by name. A decimal comma is only a likely cause where commas
+    separate the fields, so only then is ``--decimal`` named.
+    """
+    found = f"{width} values per row ({table.dialect.describe()}); expected two columns x,y"
+    if table.header is not None and width > 2:
+        names = ", ".join(table.header)
+        if option is None:
+            return f"{found}; the header names {width} columns ({names}): keep two of them"
+        return (
+            f"{found}; the header names {width} columns ({names}): pick two by name with "
+            f"{option} X,Y, e.g. {option} {table.header[0]},{table.header[1]}"
+        )
+    pick = (
+        f", or pick two by name with {option} X,Y after a header line naming them"
+        if option is not None and width > 2
+        else ""
+    )
+    if table.dialect.separator == "," and width % 2 == 0:
+        return (
+            f"{found}{pick} (if the numbers use decimal commas, pass --decimal , and the "
+            f"--separator between them){_SIDE_BY_SIDE}"
+        )
+    return f"{found}{pick}{_SIDE_BY_SIDE if width % 2 == 0 and width > 2 else ''}"
+
+
 def read_xy(
     path: str | os.PathLike[str],
     *,
@@ -240,22 +269,23 @@ def read_xy(
     separator: str | None = None,
     columns: tuple[str, str] | None = None,
     min_points: int = 2,
+    columns_option: str | None = "--columns",
 ) -> tuple[np.ndarray, np.ndarray, Dialect]:
     """(x, y, dialect) of a curve file, rows in file order.
 
     Without ``columns`` the file must have exactly two columns; with ``columns`` (x name,
     y name) the header names them (case-insensitive) and other columns are ignored.
+    ``columns_option`` is the caller's option that picks two columns (named in the error
+    for a wider file; None where there is none).
     """
     names = ("x", "y") if columns is None else None
     table = read_table(path, label=label, decimal=decimal, separator=separator, column_names=names)
     v = table.values
     if columns is None:
         if v.shape[1] != 2:
-            several = _SIDE_BY_SIDE if v.shape[1] % 2 == 0 else ""
             raise CorridorError(
                 table.path,
-                f"{v.shape[1]} values per row ({table.dialect.describe()}); expected two "
-                f"columns x,y (if the numbers use decimal commas, pass --decimal ,){several}",
+                _width_problem(table, v.shape[1], columns_option),
                 row=f"line {table.line_numbers[0]}",
             )
         x, y = v[:, 0], v[:, 1]

@@ -33,7 +33,12 @@ import numpy as np
 
 from pedopt.corridors.format import CorridorError
 from pedopt.corridors.readers import Dialect, read_xy
-from pedopt.corridors.units import check_plausible, eesv_factors, length_ratio
+from pedopt.corridors.units import (
+    DEFAULT_RAM_SPEED_M_S,
+    check_plausible,
+    eesv_factors,
+    length_ratio,
+)
 from pedopt.errors import UserError
 
 METADATA_NAME = "metadata.csv"
@@ -199,7 +204,7 @@ def read_metadata(path: str | os.PathLike[str]) -> tuple[dict[str, dict[str, obj
     return out, ignored
 
 
-def read_specimens(
+def read_specimens(  # noqa: PLR0913 - one keyword per option of `corridors build`
     directory: str | os.PathLike[str],
     *,
     quantity: str,
@@ -210,11 +215,15 @@ def read_specimens(
     decimal: str | None = None,
     separator: str | None = None,
     columns: tuple[str, str] | None = None,
+    ram_speed_m_s: float = DEFAULT_RAM_SPEED_M_S,
+    trust_units: list[str] | None = None,
 ) -> tuple[list[Specimen], list[str]]:
     """Every specimen of ``directory`` with its metadata, and the ignored metadata columns.
 
     Each curve file must have a metadata row and each row a curve file; curves of included
-    specimens are checked for plausible units (after ``x_scale``/``y_scale``).
+    specimens are checked for plausible units (after ``x_scale``/``y_scale``; a time curve
+    by the travel it implies at ``ram_speed_m_s``). With ``trust_units`` (a list) nothing
+    is refused: each refusal's message is appended to it instead (``--trust-units``).
     """
     directory = Path(directory)
     if not directory.is_dir():
@@ -256,7 +265,19 @@ def read_specimens(
         )
         x, y = x * x_scale, y * y_scale
         if not row["excluded"]:
-            check_plausible(path, x, y, quantity, abscissa)
+            problem = check_plausible(
+                path,
+                x,
+                y,
+                quantity,
+                abscissa,
+                ram_speed_m_s=ram_speed_m_s,
+                x_scale=x_scale,
+                y_scale=y_scale,
+                trust=trust_units is not None,
+            )
+            if problem and trust_units is not None:
+                trust_units.append(problem)
         out.append(
             Specimen(
                 sid,

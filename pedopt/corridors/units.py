@@ -6,13 +6,16 @@ in ms since first contact). The units are fixed per kind and carried in the CSV 
 names (``deflection_mm``, ``time_ms``, ``mean_Nm``, ``mean_N``), so a file says what it
 holds. Input curves in other units are converted with a stated factor (``--x-scale``,
 ``--y-scale``); :func:`check_plausible` refuses a curve whose range only makes sense in
-another unit and names the factor that fixes it.
+another unit and names the factor that fixes it. A time curve is judged by the test it
+describes: its duration times the ram speed is a travel that must be a plausible
+deflection; where no change of time unit fits that speed, the speed is named instead.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +34,22 @@ ABSCISSA_LABELS: dict[str, str] = {"deflection": "Deflection", "time": "Time"}
 
 # Plausible ranges for dynamic bending of a human leg or thigh segment. Deflection: the
 # Ivarsson corridors span ~40 mm; a span under 1 mm or over 200 mm is a unit mistake
-# (metres, micrometres), not a bending test. Time: at 1-10 m/s those deflections take
-# 4-200 ms; under 1 ms or over 1000 ms is seconds or microseconds. Moments: failure
+# (metres, micrometres), not a bending test. Time has no fixed window: a test lasts as
+# long as its ram takes to travel a plausible deflection, so a time span is judged by the
+# travel it implies at the corridor's ram speed (span_ms x speed_m_s = mm, since
+# m/s == mm/ms), against the deflection window: 0.6 ms at 6 m/s (3.6 mm) is a short
+# four-point impact, 580 ms at 6 m/s (3.5 m) is no bending test. Moments: failure
 # moments of 100-500 Nm; a peak under 0.1 Nm or over 10,000 Nm is kNm or Nmm. Forces:
 # failure forces of 1-10 kN; a peak under 10 N or over 100 kN is kN or a force in mN/dN.
-PLAUSIBLE_SPAN: dict[str, tuple[float, float]] = {"deflection": (1.0, 200.0), "time": (1.0, 1000.0)}
+PLAUSIBLE_SPAN: dict[str, tuple[float, float]] = {"deflection": (1.0, 200.0)}
+"""Plausible x span of a deflection corridor (mm); time spans are judged as travel."""
+PLAUSIBLE_TRAVEL_MM: tuple[float, float] = PLAUSIBLE_SPAN["deflection"]
+"""Plausible ram travel over a corridor (mm), whatever its abscissa."""
 PLAUSIBLE_PEAK: dict[str, tuple[float, float]] = {"moment": (0.1, 1.0e4), "force": (10.0, 1.0e5)}
+DEFAULT_RAM_SPEED_M_S = 1.5
+"""The default of ``--ram-speed-m-s``: the ram speed of the Ivarsson et al. (2004, 2005)
+tests the shipped corridors describe. A time curve refused at this speed may simply be a
+faster test whose speed was not given, and the message says so."""
 
 # factor -> what an input in that unit most likely was (the factor converts it)
 _X_UNITS: dict[str, dict[float, str]] = {
@@ -94,6 +107,127 @@ def _factor_text(factor: float) -> str:
     return f"{factor:g}"
 
 
+def _time_problem(
+    path: str | os.PathLike[str],
+    x: np.ndarray,
+    span: float,
+    speed: float,
+    fix: Callable[[str, float], str],
+    speed_fix: str,
+) -> str | None:
+    """Why a time span is implausible at ``speed``, or None: it must be a plausible travel.
+
+    The advice never names an x factor under which the curve would still disagree with its
+    own speed: only a change of time unit (seconds, microseconds) that brings the travel
+    into the window at this speed is offered; otherwise the speed is what is named.
+    """
+    lo, hi = PLAUSIBLE_TRAVEL_MM
+    travel = span * speed  # m/s x ms = mm
+    if lo <= travel <= hi:
+        return None
+    default = (
+        " (the default of --ram-speed-m-s, the Ivarsson tests' speed; is it this test's?)"
+        if speed == DEFAULT_RAM_SPEED_M_S
+        else ""
+    )
+    head = (
+        f"{path}: x spans {float(np.min(x)):.6g}-{float(np.max(x)):.6g} ({span:.3g} ms), which "
+        f"at {speed:g} m/s{default} is {travel:.3g} mm of ram travel (time x speed); "
+        f"expected {lo:g}-{hi:g} mm of travel, i.e. {lo / speed:.3g}-{hi / speed:.3g} ms at "
+        f"{speed:g} m/s"
+    )
+    if span <= 0:
+        return f"{head}: x does not advance"
+    fits = [f for f in _X_UNITS["time"] if lo <= travel * f <= hi]
+    speeds = f"{lo / span:.3g}-{hi / span:.3g} m/s"
+    if not fits:
+        return (
+            f"{head}: no change of time unit fits a {speed:g} m/s test, so the speed looks "
+            f"wrong: a {span:.3g} ms curve fits a ram speed of {speeds}; {speed_fix}"
+        )
+    unit, scale_fix = _X_UNITS["time"][fits[0]], fix("--x-scale", fits[0])
+    if default:
+        return (
+            f"{head}: {speed_fix} (the curve as it is fits {speeds}); or, if the test did run "
+            f"at {speed:g} m/s, x looks like {unit}: {scale_fix}"
+        )
+    return (
+        f"{head}: looks like {unit}; {scale_fix}; or, if the test ran at {speeds} instead, "
+        f"{speed_fix}"
+    )
+
+
+def plausibility_problem(
+    path: str | os.PathLike[str],
+    x: np.ndarray,
+    y: np.ndarray,
+    quantity: str,
+    abscissa: str,
+    *,
+    ram_speed_m_s: float,
+    stored: bool = False,
+    x_scale: float = 1.0,
+    y_scale: float = 1.0,
+) -> str | None:
+    """Why a curve's units look wrong (one line naming the fix), or None when plausible.
+
+    ``x`` and ``y`` are already multiplied by the user's ``x_scale``/``y_scale``, so a
+    suggested factor is the total one (the given scale times the correction). A deflection
+    span and a peak |y| are judged against fixed windows; a time span by the ram travel it
+    implies at ``ram_speed_m_s`` (``stored``: a corridor file, whose columns are to be
+    converted and whose sidecar states the speed).
+    """
+    name = Path(path).name
+    scales = {"--x-scale": x_scale, "--y-scale": y_scale}
+
+    def fix(option: str, factor: float) -> str:
+        total = factor * scales[option]
+        if stored:  # a corridor file: its columns are in the stated units already
+            return (
+                f"multiply that column by {_factor_text(factor)}, or import the curves again "
+                f"with {option} {_factor_text(total)}"
+            )
+        instead = f" instead of {_factor_text(scales[option])}" if scales[option] != 1.0 else ""
+        return f"use {option} {_factor_text(total)}{instead} (for {name})"
+
+    span = float(np.max(x) - np.min(x))
+    if abscissa == "time":
+        speed_fix = (
+            "correct ram_speed_m_s in the sidecar (or import the curves again with --ram-speed-m-s)"
+            if stored
+            else "give the test's speed with --ram-speed-m-s"
+        )
+        problem = _time_problem(path, x, span, float(ram_speed_m_s), fix, speed_fix)
+        if problem:
+            return problem
+    else:
+        x_unit = ABSCISSAE[abscissa]
+        lo, hi = PLAUSIBLE_SPAN[abscissa]
+        if not lo <= span <= hi:
+            factor = _suggest(span, lo, hi, _X_UNITS[abscissa]) if span > 0 else 1.0
+            guess = _X_UNITS[abscissa].get(factor)
+            looks = f"looks like {guess}" if guess else "looks like another unit"
+            return (
+                f"{path}: x spans {float(np.min(x)):.6g}-{float(np.max(x)):.6g} ({span:.3g} "
+                f"{x_unit}); expected {abscissa} in {x_unit} spanning {lo:g}-{hi:g} {x_unit}: "
+                f"{looks}; {fix('--x-scale', factor)}"
+            )
+    y_unit = QUANTITIES[quantity]
+    lo, hi = PLAUSIBLE_PEAK[quantity]
+    peak = float(np.max(np.abs(y)))
+    if not lo <= peak <= hi:
+        if peak == 0:
+            return f"{path}: y is zero everywhere; expected a {quantity} curve"
+        factor = _suggest(peak, lo, hi, _Y_UNITS[quantity])
+        guess = _Y_UNITS[quantity].get(factor)
+        looks = f"looks like {guess}" if guess else "looks like another unit"
+        return (
+            f"{path}: peak |y| is {peak:.6g} {y_unit}; expected a {quantity} in {y_unit} "
+            f"peaking at {lo:g}-{hi:g} {y_unit}: {looks}; {fix('--y-scale', factor)}"
+        )
+    return None
+
+
 def check_plausible(
     path: str | os.PathLike[str],
     x: np.ndarray,
@@ -101,48 +235,31 @@ def check_plausible(
     quantity: str,
     abscissa: str,
     *,
+    ram_speed_m_s: float,
     stored: bool = False,
-) -> None:
-    """Refuse a curve whose x span or peak |y| is implausible for its kind, naming the fix.
+    x_scale: float = 1.0,
+    y_scale: float = 1.0,
+    trust: bool = False,
+) -> str | None:
+    """Refuse a curve whose units look wrong (:func:`plausibility_problem`), naming the fix.
 
-    ``x`` and ``y`` are already multiplied by any user scale factors; the message names
-    the file, the range found, the likely unit mistake and the ``--x-scale``/``--y-scale``
-    that fixes it (``stored``: a corridor file, whose columns are to be converted).
+    With ``trust`` (``--trust-units``) nothing is refused: the message is returned for the
+    caller to warn with and record. Returns None for a plausible curve.
     """
-    name = Path(path).name
-
-    def fix(option: str, factor: float) -> str:
-        if stored:  # a corridor file: its columns are in the stated units already
-            return (
-                f"multiply that column by {_factor_text(factor)}, or import the curves again "
-                f"with {option} {_factor_text(factor)}"
-            )
-        return f"use {option} {_factor_text(factor)} (for {name})"
-
-    x_unit, y_unit = ABSCISSAE[abscissa], QUANTITIES[quantity]
-    lo, hi = PLAUSIBLE_SPAN[abscissa]
-    span = float(np.max(x) - np.min(x))
-    if not lo <= span <= hi:
-        factor = _suggest(span, lo, hi, _X_UNITS[abscissa]) if span > 0 else 1.0
-        guess = _X_UNITS[abscissa].get(factor)
-        looks = f"looks like {guess}" if guess else "looks like another unit"
-        raise UserError(
-            f"{path}: x spans {float(np.min(x)):.6g}-{float(np.max(x)):.6g} ({span:.3g} "
-            f"{x_unit}); expected {abscissa} in {x_unit} spanning {lo:g}-{hi:g} {x_unit}: "
-            f"{looks}; {fix('--x-scale', factor)}"
-        )
-    lo, hi = PLAUSIBLE_PEAK[quantity]
-    peak = float(np.max(np.abs(y)))
-    if not lo <= peak <= hi:
-        if peak == 0:
-            raise UserError(f"{path}: y is zero everywhere; expected a {quantity} curve")
-        factor = _suggest(peak, lo, hi, _Y_UNITS[quantity])
-        guess = _Y_UNITS[quantity].get(factor)
-        looks = f"looks like {guess}" if guess else "looks like another unit"
-        raise UserError(
-            f"{path}: peak |y| is {peak:.6g} {y_unit}; expected a {quantity} in {y_unit} "
-            f"peaking at {lo:g}-{hi:g} {y_unit}: {looks}; {fix('--y-scale', factor)}"
-        )
+    problem = plausibility_problem(
+        path,
+        x,
+        y,
+        quantity,
+        abscissa,
+        ram_speed_m_s=ram_speed_m_s,
+        stored=stored,
+        x_scale=x_scale,
+        y_scale=y_scale,
+    )
+    if problem and not trust:
+        raise UserError(problem)
+    return problem
 
 
 def eesv_factors(lam: float, quantity: str, abscissa: str) -> tuple[float, float]:
