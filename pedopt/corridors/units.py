@@ -46,6 +46,10 @@ PLAUSIBLE_SPAN: dict[str, tuple[float, float]] = {"deflection": (1.0, 200.0)}
 PLAUSIBLE_TRAVEL_MM: tuple[float, float] = PLAUSIBLE_SPAN["deflection"]
 """Plausible ram travel over a corridor (mm), whatever its abscissa."""
 PLAUSIBLE_PEAK: dict[str, tuple[float, float]] = {"moment": (0.1, 1.0e4), "force": (10.0, 1.0e5)}
+PLAUSIBLE_SPEED_M_S: tuple[float, float] = (0.001, 20.0)
+"""Ram speeds a bending test may run at (m/s): quasi-static at ~1 mm/s up to vehicle
+impact speeds (40 km/h is 11 m/s) with a margin. An assumption, used only to choose which
+fix a time message offers, never to refuse a curve."""
 DEFAULT_RAM_SPEED_M_S = 1.5
 """The default of ``--ram-speed-m-s``: the ram speed of the Ivarsson et al. (2004, 2005)
 tests the shipped corridors describe. A time curve refused at this speed may simply be a
@@ -114,12 +118,14 @@ def _time_problem(
     speed: float,
     fix: Callable[[str, float], str],
     speed_fix: str,
+    x_scale: float,
 ) -> str | None:
     """Why a time span is implausible at ``speed``, or None: it must be a plausible travel.
 
     The advice never names an x factor under which the curve would still disagree with its
     own speed: only a change of time unit (seconds, microseconds) that brings the travel
-    into the window at this speed is offered; otherwise the speed is what is named.
+    into the window at this speed is offered; otherwise the speed is what is named. Another
+    speed is offered beside a unit change only where it is a plausible test speed.
     """
     lo, hi = PLAUSIBLE_TRAVEL_MM
     travel = span * speed  # m/s x ms = mm
@@ -139,22 +145,32 @@ def _time_problem(
     if span <= 0:
         return f"{head}: x does not advance"
     fits = [f for f in _X_UNITS["time"] if lo <= travel * f <= hi]
-    speeds = f"{lo / span:.3g}-{hi / span:.3g} m/s"
+    slow, fast = lo / span, hi / span
+    speeds = f"{slow:.3g}-{fast:.3g} m/s"
     if not fits:
         return (
             f"{head}: no change of time unit fits a {speed:g} m/s test, so the speed looks "
             f"wrong: a {span:.3g} ms curve fits a ram speed of {speeds}; {speed_fix}"
         )
-    unit, scale_fix = _X_UNITS["time"][fits[0]], fix("--x-scale", fits[0])
+    factor = fits[0]
+    scale_fix = fix("--x-scale", factor)
+    # what the file's x most likely was: a unit, or already ms under a wrong --x-scale
+    total = factor * x_scale
+    looks = (
+        f"looks like {_X_UNITS['time'][factor]}"
+        if x_scale == 1.0
+        else f"--x-scale {_factor_text(x_scale)} looks wrong"
+        + (f" (the file looks like {_X_UNITS['time'][total]})" if total in _X_UNITS["time"] else "")
+    )
+    low, high = PLAUSIBLE_SPEED_M_S
+    if not (slow <= high and fast >= low):  # no plausible test speed fits the curve as it is
+        return f"{head}: {looks}; {scale_fix}"
     if default:
         return (
             f"{head}: {speed_fix} (the curve as it is fits {speeds}); or, if the test did run "
-            f"at {speed:g} m/s, x looks like {unit}: {scale_fix}"
+            f"at {speed:g} m/s, {looks}: {scale_fix}"
         )
-    return (
-        f"{head}: looks like {unit}; {scale_fix}; or, if the test ran at {speeds} instead, "
-        f"{speed_fix}"
-    )
+    return f"{head}: {looks}; {scale_fix}; or, if the test ran at {speeds} instead, {speed_fix}"
 
 
 def plausibility_problem(
@@ -197,7 +213,7 @@ def plausibility_problem(
             if stored
             else "give the test's speed with --ram-speed-m-s"
         )
-        problem = _time_problem(path, x, span, float(ram_speed_m_s), fix, speed_fix)
+        problem = _time_problem(path, x, span, float(ram_speed_m_s), fix, speed_fix, x_scale)
         if problem:
             return problem
     else:
