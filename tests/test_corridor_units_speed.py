@@ -107,6 +107,19 @@ def test_time_window_is_the_plausible_travel_at_the_test_speed(speed: float) -> 
     assert "mm of ram travel" in (problem(hi / speed * 1.01) or "")
 
 
+def test_another_speed_is_offered_only_where_it_is_a_plausible_test_speed() -> None:
+    y = np.array([0.0, 1000.0, 3000.0])
+    # 0.58 ms written in seconds at 6 m/s: the curve as it is would need > 1.7 km/s
+    x = np.array([0.0, 0.00029, 0.00058])
+    message = plausibility_problem("c.csv", x, y, "force", "time", ram_speed_m_s=6.0)
+    assert message is not None and "looks like seconds; use --x-scale 1000" in message
+    assert "--ram-speed-m-s" not in message
+    # 580 ms at 6 m/s: microseconds, or a slow test (0.0017-0.34 m/s) is possible too
+    message = plausibility_problem("c.csv", x * 1e6, y, "force", "time", ram_speed_m_s=6.0)
+    assert message is not None and "looks like microseconds; use --x-scale 0.001" in message
+    assert "if the test ran at 0.00172-0.345 m/s instead" in message
+
+
 # ------------------------------------------------------------------ build
 
 
