@@ -351,6 +351,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_objectives_known.py",),
         "f2's restraint ratio inverted (elastic over dynamic torque)",
     ),
+    Mutation(
+        "time_span_without_speed",
+        "pedopt/corridors/units.py",
+        "travel = span * speed  # m/s x ms = mm",
+        "travel = span  # m/s x ms = mm",
+        ("tests/test_corridor_units_speed.py",),
+        "a time corridor's span judged as if it were the travel, whatever the test speed",
+    ),
+    Mutation(
+        "trust_units_key_ignored",
+        "pedopt/corridors/format.py",
+        'trust=bool(meta.get("trust_units", False)),',
+        "trust=False,",
+        ("tests/test_corridor_units_speed.py",),
+        "a stored corridor's trust_units = true ignored on loading",
+    ),
 )
 
 

@@ -438,8 +438,9 @@ def _study_geometry(study_file: str, name: str) -> dict[str, Any]:
 
     path = study_path(study_file)
     raw = load_toml(path)
-    items = raw.get("configurations")
-    names = [str(i.get("name")) for i in items] if isinstance(items, list) else []
+    found = raw.get("configurations")
+    items = [i for i in found if isinstance(i, dict)] if isinstance(found, list) else []
+    names = [str(i.get("name")) for i in items]
     if name not in names:
         raise UserError(
             f"{path}: no configuration '{name}'; the study has "
