@@ -415,11 +415,12 @@ def _curve_files(args: argparse.Namespace) -> tuple[list[str], list[str] | None]
 
 
 def _warn_untrusted(notes: str) -> None:
-    """Print each unit refusal that --trust-units overrode as a warning."""
+    """Print each unit refusal that --trust-units overrode (they end the notes) as a warning."""
     from pedopt.corridors.format import TRUST_UNITS_NOTE
 
     for part in notes.split(TRUST_UNITS_NOTE + ": ")[1:]:
-        print(f"pedopt: warning: {TRUST_UNITS_NOTE}: {part.strip()}", file=sys.stderr)
+        text = part.strip().removesuffix(".")
+        print(f"pedopt: warning: {TRUST_UNITS_NOTE}: {text}", file=sys.stderr)
 
 
 def _study_geometry(study_file: str, name: str) -> dict[str, Any]:
@@ -463,6 +464,8 @@ def _study_geometry(study_file: str, name: str) -> dict[str, Any]:
     spec = load_rig_spec(resolve(rig_value, "rig"))
     location = str(item.get("location", ""))
     position = item.get("position", spec.position)
+    if isinstance(position, bool) or not isinstance(position, int | float | str):
+        raise UserError(f"{path}: configuration '{name}' position {position!r}; expected a number")
     if position == "corridor":
         position = location
     if isinstance(position, str):
@@ -603,7 +606,8 @@ def _build(args: argparse.Namespace) -> int:
         notes=args.notes,
         trust_units=args.trust_units,
     )
-    _warn_untrusted(" ".join(built.notes))
+    for note in built.notes:
+        _warn_untrusted(note)
     excluded = [s.id for s in built.specimens if s.excluded]
     print(
         f"{len(built.used)} specimen(s) used"
