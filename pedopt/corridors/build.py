@@ -33,6 +33,7 @@ from pedopt.corridors.format import (
     BUILD_METHODS,
     KNOWN_CONFIGURATIONS,
     RAM_POSITION,
+    TRUST_UNITS_NOTE,
     Corridor,
     CorridorError,
     _fmt,
@@ -47,6 +48,7 @@ from pedopt.corridors.units import (
     DEFAULT_QUANTITY,
     QUANTITIES,
     check_kind,
+    plausibility_problem,
     value_columns,
     x_column,
 )
@@ -423,6 +425,7 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
     provenance: str = "built",
     preparation: Preparation | None = None,
     group: tuple[str, str] | None = None,
+    trust_units: bool = False,
 ) -> Built:
     """Build one configuration's corridor from the specimen curves in ``specimen_dir``.
 
@@ -439,6 +442,8 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
     curve is prepared (:class:`Preparation`); ``group`` (column, value) keeps only the
     specimens whose metadata column holds that value and names the corridor
     ``<configuration>_<value>`` (sanitised, :func:`pedopt.corridors.prepare.sanitise`).
+    ``trust_units`` (``--trust-units``) turns the unit plausibility refusals into notes
+    (:data:`~pedopt.corridors.format.TRUST_UNITS_NOTE`) and marks the sidecar.
     """
     if provenance not in ("built", "synthetic"):
         raise UserError(f"provenance {provenance!r}; expected 'built' or 'synthetic'")
@@ -474,6 +479,7 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
             "--cut-at-failure on a force corridor needs the lever arm that turns the force "
             "at failure into a moment: --moment-arm-mm A (M = F A / 1000) or --rig RIG.toml"
         )
+    untrusted: list[str] | None = [] if trust_units else None
     specimens, ignored, renamed = read_specimens(
         specimen_dir,
         quantity=quantity,
@@ -486,6 +492,8 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
         columns=columns,
         time_column=time_column,
         time_scale=time_scale,
+        ram_speed_m_s=ram_speed_m_s,
+        trust_units=untrusted,
     )
     if group is not None:
         specimens = [s for s in specimens if s.metadata.get(group[0], "") == group[1]]
@@ -639,6 +647,17 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
     if time_column is not None:
         motion_path, motion_note = _write_motion(data_dir, prepared, method.n_points)
         extra.append(motion_note)
+    if untrusted == []:  # --trust-units: the corridor too, a shared extent can be shorter
+        problem = plausibility_problem(
+            f"{name} corridor",
+            grid["x"],
+            grid["mean"],
+            quantity,
+            abscissa,
+            ram_speed_m_s=ram_speed_m_s,
+        )
+        untrusted += [problem] if problem else []
+    extra += [f"{TRUST_UNITS_NOTE}: {problem}." for problem in untrusted or []]
     build_table: dict[str, Any] = {
         "method": method.name,
         "tool": "pedopt corridors build",
@@ -688,6 +707,7 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
             provenance=provenance,
             notes=all_notes,
             build=build_table,
+            trust_units=bool(untrusted),
         )
     except CorridorError as exc:
         raise UserError(

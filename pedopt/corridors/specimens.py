@@ -37,7 +37,12 @@ import numpy as np
 
 from pedopt.corridors.format import CorridorError
 from pedopt.corridors.readers import Dialect, read_xy
-from pedopt.corridors.units import check_plausible, eesv_factors, length_ratio
+from pedopt.corridors.units import (
+    DEFAULT_RAM_SPEED_M_S,
+    check_plausible,
+    eesv_factors,
+    length_ratio,
+)
 from pedopt.errors import UserError
 
 METADATA_NAME = "metadata.csv"
@@ -285,12 +290,16 @@ def read_specimens(  # noqa: C901, PLR0913 - one check a line, in reading order
     columns: tuple[str, str] | None = None,
     time_column: str | None = None,
     time_scale: float = 1.0,
+    ram_speed_m_s: float = DEFAULT_RAM_SPEED_M_S,
+    trust_units: list[str] | None = None,
 ) -> tuple[list[Specimen], list[str], list[str]]:
     """Every specimen of ``directory`` with its metadata, the ignored metadata columns and
     a note per metadata alias read.
 
     Each curve file must have a metadata row and each row a curve file; curves of included
-    specimens are checked for plausible units (after ``x_scale``/``y_scale``). With
+    specimens are checked for plausible units (after ``x_scale``/``y_scale``; a time curve
+    by the travel it implies at ``ram_speed_m_s``). With ``trust_units`` (a list) nothing
+    is refused: each refusal's message is appended to it instead (``--trust-units``). With
     ``time_column`` (a header name, needs ``columns``) each specimen also carries the
     time of every sample in ms (after ``time_scale``); the abscissa must then be the
     deflection.
@@ -363,7 +372,19 @@ def read_specimens(  # noqa: C901, PLR0913 - one check a line, in reading order
                 )
         x, y = x * x_scale, y * y_scale
         if not row["excluded"]:
-            check_plausible(path, x, y, quantity, abscissa)
+            problem = check_plausible(
+                path,
+                x,
+                y,
+                quantity,
+                abscissa,
+                ram_speed_m_s=ram_speed_m_s,
+                x_scale=x_scale,
+                y_scale=y_scale,
+                trust=trust_units is not None,
+            )
+            if problem and trust_units is not None:
+                trust_units.append(problem)
         out.append(
             Specimen(
                 sid,
