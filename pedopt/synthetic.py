@@ -121,3 +121,131 @@ def write_specimens(
         "(see the example's known_design.toml); not measured data.\n",
     )
     return files
+
+
+@dataclass(frozen=True)
+class RawChannels:
+    """How synthetic raw test channels differ from a clean curve (all assumptions).
+
+    A record starts ``pre_contact_ms`` before contact (scattered by ``pre_contact_cv``)
+    while the impactor approaches at its first speed, carries a load-cell offset drawn
+    from ``offset_N`` (the 130-250 N pre-contact artefact a real femur series had;
+    issue 22) plus ``noise_N`` of white noise, fractures at a fraction of the curve's
+    travel drawn from ``fracture_at``, falls with time constant ``drop_ms`` after it, and
+    runs on ``post_ms`` past fracture, sampled every ``sample_ms``.
+    """
+
+    pre_contact_ms: float = 3.0
+    pre_contact_cv: float = 0.3
+    offset_N: tuple[float, float] = (130.0, 250.0)
+    noise_N: float = 6.0
+    fracture_at: tuple[float, float] = (0.80, 0.92)
+    drop_ms: float = 0.25
+    post_ms: float = 3.0
+    sample_ms: float = 0.05
+
+
+def known_channels(
+    model_file: str | os.PathLike,
+    rig_file: str | os.PathLike,
+    design_file: str | os.PathLike,
+    *,
+    travel_m: float,
+    quantity: str,
+    cfc: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The known design's time (ms), impactor displacement (mm) and channel (N or Nm)."""
+    t, y = known_curve(
+        model_file,
+        rig_file,
+        design_file,
+        travel_m=travel_m,
+        quantity=quantity,
+        abscissa="time",
+        cfc=cfc,
+    )
+    d, y2 = known_curve(
+        model_file,
+        rig_file,
+        design_file,
+        travel_m=travel_m,
+        quantity=quantity,
+        abscissa="deflection",
+        cfc=cfc,
+    )
+    n = min(t.size, d.size)
+    return t[:n], d[:n], y2[:n]
+
+
+def write_raw_channels(  # noqa: PLR0913 - one keyword per property of the raw record
+    out_dir: str | os.PathLike,
+    t_ms: np.ndarray,
+    d_mm: np.ndarray,
+    y: np.ndarray,
+    scatter: Scatter,
+    raw: RawChannels,
+    *,
+    quantity: str,
+) -> tuple[list[Path], dict[str, dict[str, float]]]:
+    """Write raw ``time_ms,displacement_mm,<channel>`` records and ``metadata.csv``.
+
+    Each specimen is the known channel un-scaled to its own mass (as
+    :func:`write_specimens`), then recorded as a test rig would: before contact, after
+    fracture, with an offset and noise. Returns the files and, per specimen, the truth
+    (contact time and displacement, offset, fracture time) a check can compare with.
+    """
+    rng = np.random.default_rng(scatter.seed)
+    z = _standardised(rng, (3, scatter.n))
+    out = Path(out_dir)
+    column = "force_N" if quantity == "force" else "moment_Nm"
+    v0 = float((d_mm[1] - d_mm[0]) / (t_ms[1] - t_ms[0]))  # mm/ms = m/s
+    rows = ["specimen,mass_kg,length_mm,sex,age,exclude"]
+    files, truth = [], {}
+    for i in range(scatter.n):
+        mass = scatter.reference_mass_kg * max(0.6, 1 + scatter.mass_cv * z[0, i])
+        lam = (scatter.reference_mass_kg / mass) ** (1 / 3)
+        fx = (1 + scatter.x_cv * z[1, i]) / lam  # time and displacement alike (equal velocity)
+        fy = (1 + scatter.y_cv * z[2, i]) / lam ** Y_EXPONENT[quantity]
+        pre = raw.pre_contact_ms * (1 + raw.pre_contact_cv * rng.uniform(-1, 1))
+        offset = rng.uniform(*raw.offset_N)
+        frac = rng.uniform(*raw.fracture_at)
+        t_frac = float(np.interp(frac * d_mm[-1], d_mm, t_ms)) * fx
+        tt = np.arange(0.0, pre + t_frac + raw.post_ms, raw.sample_ms)
+        since = tt - pre  # time since contact
+        curve_t = np.clip(since, 0.0, t_frac) / fx
+        disp = (
+            np.where(
+                since < 0,
+                v0 * since,
+                np.interp(curve_t, t_ms, d_mm) * fx
+                + v0 * np.clip(since - t_frac, 0.0, None) * 0.8,  # slows on after the break
+            )
+            + v0 * pre
+        )  # the displacement channel reads 0 at the start of the record
+        load = np.interp(curve_t, t_ms, y) * fy
+        load = np.where(since < 0, 0.0, load)
+        load = np.where(since > t_frac, load * np.exp(-(since - t_frac) / raw.drop_ms), load)
+        signal = load + offset + raw.noise_N * rng.standard_normal(tt.size)
+        name = f"RAW{i + 1:02d}"
+        lines = [f"time_ms,displacement_mm,{column}"]
+        lines += [f"{a:.4f},{b:.5f},{c:.3f}" for a, b, c in zip(tt, disp, signal, strict=True)]
+        path = out / f"{name}.csv"
+        atomic_write_text(path, "\n".join(lines) + "\n")
+        files.append(path)
+        truth[name] = {
+            "contact_ms": pre,
+            "contact_mm": v0 * pre,
+            "offset": offset,
+            "fracture_ms": pre + t_frac,
+            "peak": float(np.max(load)),
+        }
+        sex = "M" if i % 2 == 0 else "F"
+        rows.append(f"{name},{round(mass, 3)},,{sex},{50 + i},no")
+    atomic_write_text(out / "metadata.csv", "\n".join(rows) + "\n")
+    atomic_write_text(
+        out / "SYNTHETIC.md",
+        "SYNTHETIC raw test channels, generated by pedopt.synthetic.write_raw_channels from "
+        "a known design: a record before contact with a load-cell offset and noise, the "
+        "loading, a fracture and the record after it. Not measured data.\n",
+    )
+    return files, truth
