@@ -50,6 +50,29 @@ def _standardised(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarra
     return (z - z.mean(axis=1, keepdims=True)) / z.std(axis=1, ddof=1, keepdims=True)
 
 
+def _known_result(
+    model_file: str | os.PathLike,
+    rig_file: str | os.PathLike,
+    design_file: str | os.PathLike,
+    *,
+    travel_m: float,
+    location: str = "",
+) -> Any:
+    """The known design simulated on the rig (one design)."""
+    model = load_segment(Path(model_file).stem, model_file)
+    space = ParameterSpace(model, None)
+    variables: dict[str, Any] = load_toml(design_file)
+    missing = [n for n in space.names if n not in variables]
+    if missing:
+        raise UserError(f"{design_file}: lacks {', '.join(missing)}")
+    x = np.array([[float(variables[n]) for n in space.names]])
+    rig = build_rig(model, load_rig_spec(rig_file), configuration="known", location=location)
+    res = simulate(rig, space.decode(x), SimOptions(travel=travel_m, output_interval=1e-4))
+    if res.status[0] != OK:
+        raise RuntimeError(f"the known design did not run ({res.status_names()[0]})")
+    return res
+
+
 def known_curve(
     model_file: str | os.PathLike,
     rig_file: str | os.PathLike,
@@ -62,17 +85,7 @@ def known_curve(
     location: str = "",
 ) -> tuple[np.ndarray, np.ndarray]:
     """The known design's measured channel: x (mm or ms) and y (Nm or N)."""
-    model = load_segment(Path(model_file).stem, model_file)
-    space = ParameterSpace(model, None)
-    variables: dict[str, Any] = load_toml(design_file)
-    missing = [n for n in space.names if n not in variables]
-    if missing:
-        raise UserError(f"{design_file}: lacks {', '.join(missing)}")
-    x = np.array([[float(variables[n]) for n in space.names]])
-    rig = build_rig(model, load_rig_spec(rig_file), configuration="known", location=location)
-    res = simulate(rig, space.decode(x), SimOptions(travel=travel_m, output_interval=1e-4))
-    if res.status[0] != OK:
-        raise RuntimeError(f"the known design did not run ({res.status_names()[0]})")
+    res = _known_result(model_file, rig_file, design_file, travel_m=travel_m, location=location)
     xs, ys = measured_channel(res, quantity, abscissa, cfc)
     ok = np.isfinite(ys[0]) & np.isfinite(xs)
     return xs[ok] * X_FACTOR[abscissa], ys[0][ok]
@@ -155,26 +168,11 @@ def known_channels(
     cfc: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The known design's time (ms), impactor displacement (mm) and channel (N or Nm)."""
-    t, y = known_curve(
-        model_file,
-        rig_file,
-        design_file,
-        travel_m=travel_m,
-        quantity=quantity,
-        abscissa="time",
-        cfc=cfc,
-    )
-    d, y2 = known_curve(
-        model_file,
-        rig_file,
-        design_file,
-        travel_m=travel_m,
-        quantity=quantity,
-        abscissa="deflection",
-        cfc=cfc,
-    )
-    n = min(t.size, d.size)
-    return t[:n], d[:n], y2[:n]
+    res = _known_result(model_file, rig_file, design_file, travel_m=travel_m)
+    t, y = measured_channel(res, quantity, "time", cfc)
+    d, _ = measured_channel(res, quantity, "deflection", cfc)
+    ok = np.isfinite(y[0]) & np.isfinite(d)
+    return t[ok] * X_FACTOR["time"], d[ok] * X_FACTOR["deflection"], y[0][ok]
 
 
 def write_raw_channels(  # noqa: PLR0913 - one keyword per property of the raw record
