@@ -23,13 +23,15 @@ from pedopt.fields import ModelFileError, check_fields
 from pedopt.model.segment import SegmentModel, load_segment
 from pedopt.model.space import ParameterSpace
 from pedopt.sim.rig import Rig, RigSpec, build_rig, load_rig_spec
-from pedopt.sim.types import SimOptions
+from pedopt.sim.simulate import output_interval_for, time_to_travel
+from pedopt.sim.types import DEFAULT_OUTPUT_INTERVAL_S, SimOptions
 from pedopt.vocab import LOCATIONS, SEGMENTS
 
 if TYPE_CHECKING:
     from pedopt.optimise.settings import OptimiseSettings
 
 DEFAULT_TRAVEL_MARGIN_M = 0.002
+DEFAULT_DT_S = SimOptions.dt  # the options' own default step (1e-5 s, the paper's Euler step)
 SPEED_TOLERANCE = 0.02
 """A corridor's stated test speed and its rig's speed may differ by this fraction."""
 
@@ -66,11 +68,41 @@ class Study:
         return line + (f"; not in the folder: {', '.join(self.skipped)}" if self.skipped else "")
 
     def sim_options(self, name: str, **changes: Any) -> SimOptions:
-        """Options for one configuration: run to its corridor's end plus a margin."""
+        """Options for one configuration: run to its corridor's end plus a margin.
+
+        Without an ``output_interval`` the histories are sampled every 1e-4 s, or finer
+        for a corridor too short to get 200 samples so (:meth:`output_interval`).
+        """
         corridor = self.corridors[name]
         kwargs: dict[str, Any] = {"travel": corridor.max_deflection_m + self.travel_margin_m}
         kwargs.update(changes)
+        if "output_interval" not in kwargs:
+            kwargs["output_interval"] = self.output_interval(
+                name, DEFAULT_OUTPUT_INTERVAL_S, **kwargs
+            )
         return SimOptions(**kwargs)
+
+    def corridor_duration(
+        self, name: str, ram_speed: float | None = None, ram_ramp_time: float | None = None
+    ) -> float:
+        """How long the test lasts over the corridor (s): a time corridor's span, else the
+        time the impactor takes to reach the corridor's last deflection."""
+        corridor = self.corridors[name]
+        if corridor.abscissa == "time":
+            return float(corridor.x_si[-1])
+        spec = self.rigs[name].spec
+        return time_to_travel(spec, corridor.max_deflection_m, ram_speed, ram_ramp_time)
+
+    def output_interval(self, name: str, ceiling_s: float, **options: Any) -> float:
+        """``ceiling_s``, or finer so the corridor gets 200 samples (:func:`output_interval_for`).
+
+        ``options`` are the simulation options about to be used (``dt``, ``ram_speed``,
+        ``ram_ramp_time``; others are ignored).
+        """
+        duration = self.corridor_duration(
+            name, options.get("ram_speed"), options.get("ram_ramp_time")
+        )
+        return output_interval_for(duration, float(options.get("dt", DEFAULT_DT_S)), ceiling_s)
 
     def options_from_settings(
         self, name: str, settings: OptimiseSettings, **changes: Any
@@ -79,11 +111,14 @@ class Study:
         s = settings.simulation
         kwargs: dict[str, Any] = {
             "dt": settings.dt_s,
-            "output_interval": settings.output_interval_s,
             "engine": s.engine,
             "moment_support": s.moment_support,
         }
         kwargs.update(changes)
+        if "output_interval" not in kwargs:
+            kwargs["output_interval"] = self.output_interval(
+                name, settings.output_interval_s, **kwargs
+            )
         return self.sim_options(name, **kwargs)
 
 

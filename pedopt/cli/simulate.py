@@ -32,20 +32,33 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--dt", type=float, default=1e-5, help="time step in s, at most 1e-4 (default 1e-5)"
     )
     parser.add_argument("--speed", type=float, help="ram speed in m/s (default: the corridor's)")
-    parser.add_argument("--out", help="write the histories to this CSV")
+    parser.add_argument(
+        "--output-interval",
+        type=float,
+        metavar="SECONDS",
+        help="history sample interval in s: a whole number of --dt steps, fine enough for "
+        "--cfc (default: 1e-4 s, or finer so that the corridor gets 200 samples)",
+    )
+    parser.add_argument(
+        "--out",
+        help="write the histories to this CSV, the filtered channel f1 compares beside the "
+        "raw ones",
+    )
     parser.add_argument("--plot", help="write a moment-deflection plot over the corridor (PNG)")
     parser.add_argument(
         "--cfc",
         type=float,
-        default=180.0,
-        help="also draw the SAE J211 CFC-filtered moment: 60, 180, 600 or 1000 (0: raw "
-        "only; default 180)",
+        help="SAE J211 class of the filtered channel written to --out and drawn on the plot: "
+        "60, 180, 600 or 1000 (0: raw only; default: the study's moment_filter_cfc, the one "
+        "f1 compares, 180 in the shipped settings)",
     )
     parser.add_argument("--corridors", help="corridor folder (default: the shipped corridors/)")
     parser.set_defaults(func=run)
 
 
-HISTORY_INTERVAL_S = 1e-4  # SimOptions' default sampling of the histories
+# the histories' default sampling, pedopt.sim.types.DEFAULT_OUTPUT_INTERVAL_S (not imported
+# here, so that --help needs only argparse)
+HISTORY_INTERVAL_S = 1e-4
 MAX_STEPS = 10_000_000  # ~20 s of the compiled engine per design, and its histories in memory
 
 
@@ -56,7 +69,7 @@ def _check_number(value: float | None, option: str, ok: bool, expected: str) -> 
 
 def check_options(args: argparse.Namespace) -> None:
     """Refuse bad numeric options and unwritable outputs by their command-line names."""
-    from pedopt.filters import cfc_coefficients, check_cfc
+    from pedopt.filters import check_cfc
     from pedopt.io import check_writable
 
     _check_number(
@@ -72,20 +85,45 @@ def check_options(args: argparse.Namespace) -> None:
             math.isfinite(args.speed) and args.speed > 0,
             "a positive ram speed in m/s",
         )
-    check_cfc(args.cfc, "--cfc")
-    if args.cfc > 0:
-        highest = 1.0 / (4.0 * 2.0775 * HISTORY_INTERVAL_S)
-        try:
-            cfc_coefficients(args.cfc, HISTORY_INTERVAL_S)
-        except ValueError:
-            raise UserError(
-                f"--cfc {args.cfc:g}: expected a class below {highest:.0f}, which the "
-                f"{HISTORY_INTERVAL_S:g} s sample interval of the histories can resolve "
-                "(0: raw moment only)"
-            ) from None
+    interval = args.output_interval
+    if interval is not None:
+        _check_number(
+            interval,
+            "--output-interval",
+            math.isfinite(interval) and interval >= args.dt,
+            f"a sample interval in s, at least the time step --dt {args.dt:g} s",
+        )
+        steps = interval / args.dt
+        _check_number(
+            interval,
+            "--output-interval",
+            abs(steps - round(steps)) <= 1e-6 * steps,
+            f"a whole number of --dt {args.dt:g} s steps",
+        )
+    if args.cfc is not None:
+        check_cfc(args.cfc, "--cfc")
     for option in ("out", "plot"):
         if getattr(args, option):
             check_writable(getattr(args, option), option=f"--{option}")
+
+
+def check_resolvable(cfc: float, interval: float) -> None:
+    """Refuse an ``--output-interval`` too coarse for the CFC (J211's 4 x corner rule).
+
+    Every J211 class resolves the default 1e-4 s and anything finer.
+    """
+    from pedopt.filters import cfc_coefficients
+
+    if cfc == 0:
+        return
+    try:
+        cfc_coefficients(cfc, interval)
+    except ValueError:
+        raise UserError(
+            f"--output-interval {interval:g}: expected less than "
+            f"{1.0 / (4.0 * 2.0775 * cfc):.3g} s, the coarsest sampling CFC {cfc:g} can "
+            "filter (a finer interval or a lower --cfc)"
+        ) from None
 
 
 def check_steps(duration_s: float, dt: float, what: str) -> None:
@@ -110,6 +148,48 @@ def _duration(spec: Any, travel_m: float, speed: float | None) -> tuple[float, s
     return travel_m / spec.speed_m_s, (
         f"the rig's {spec.speed_m_s:g} m/s over {travel_m * 1e3:.0f} mm"
     )
+
+
+def study_filter_cfc(args: argparse.Namespace) -> float:
+    """The CFC f1 filters with: ``moment_filter_cfc`` of the study's optimiser profile."""
+    from pedopt.optimise.settings import load_settings
+    from pedopt.study import study_optimiser
+
+    settings_file, profile = study_optimiser(study_target(args))
+    return load_settings(profile or "default", settings_file).objectives.moment_filter_cfc
+
+
+def filtered_column(corridor: Any, cfc: float) -> str:
+    """``moment_filtered_cfc180_Nm``, or ``force_filtered_cfc180_N`` for a force corridor."""
+    unit = "Nm" if corridor.quantity == "moment" else "N"
+    return f"{corridor.quantity}_filtered_cfc{cfc:g}_{unit}"
+
+
+def histories(result: Any, corridor: Any, cfc: float) -> Any:
+    """Every design's histories; beside the raw channel the corridor holds, the channel f1
+    compares: filtered as the objective filters it (NaN for a design that did not run
+    through, which f1 does not compare)."""
+    import numpy as np
+    import pandas as pd
+
+    from pedopt.objectives import corridor_channel
+
+    if cfc:
+        filtered = corridor_channel(result, corridor, cfc)[1]
+        through = np.all(np.isfinite(filtered), axis=1)
+    if corridor.quantity == "moment":
+        raw = "moment_Nm"
+    else:
+        raw = "support_force_N" if result.force_channel == "supports" else "ram_force_N"
+    frames = []
+    for i in range(result.n_designs):
+        f = result.frame(i)
+        f.insert(0, "design", i)
+        if cfc:
+            values = filtered[i, : len(f)] if through[i] else np.nan
+            f.insert(f.columns.get_loc(raw) + 1, filtered_column(corridor, cfc), values)
+        frames.append(f)
+    return pd.concat(frames, ignore_index=True)
 
 
 def read_params(path: Path, space: Any) -> Any:
@@ -145,10 +225,9 @@ def read_params(path: Path, space: Any) -> Any:
 def run(args: argparse.Namespace) -> int:
     check_options(args)
     import numpy as np
-    import pandas as pd
 
     from pedopt.io import atomic_write_csv
-    from pedopt.sim.simulate import simulate
+    from pedopt.sim.simulate import MIN_CORRIDOR_SAMPLES, simulate
     from pedopt.study import load_study
 
     study = load_study(study_target(args), corridor_dir=args.corridors)
@@ -167,9 +246,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         X = space.table4()
         source = "Table 4 design (completed by config defaults)"
+    corridor = study.corridors[name]
+    cfc = args.cfc if args.cfc is not None else study_filter_cfc(args)
     changes: dict[str, Any] = {"dt": args.dt}
     if args.speed is not None:
         changes["ram_speed"] = args.speed
+    if args.output_interval is not None:
+        check_resolvable(cfc, args.output_interval)
+        changes["output_interval"] = args.output_interval
     options = study.sim_options(name, **changes)
     duration, motion = _duration(study.rigs[name].spec, options.travel, args.speed)
     check_steps(duration, args.dt, motion)
@@ -177,12 +261,7 @@ def run(args: argparse.Namespace) -> int:
     res = simulate(study.rigs[name], space.decode(X), options)
     out = Path(args.out) if args.out else None
     if out:
-        frames = []
-        for i in range(res.n_designs):
-            f = res.frame(i)
-            f.insert(0, "design", i)
-            frames.append(f)
-        atomic_write_csv(out, pd.concat(frames, ignore_index=True))
+        atomic_write_csv(out, histories(res, corridor, cfc))
     statuses = res.status_names()
     for i in range(res.n_designs):
         peak = np.nanmax(res.moment[i])
@@ -190,15 +269,23 @@ def run(args: argparse.Namespace) -> int:
             f"design {i}: {statuses[i]}, peak segment moment {peak:.1f} Nm, "
             f"{np.nanmax(res.deflection[i]) * 1e3:.1f} mm ram travel"
         )
+    samples = study.corridor_duration(name, args.speed) / (res.time[1] - res.time[0])
     print(
-        f"simulated {res.n_designs} design(s) of {name} ({source}) at dt = {args.dt:g} s"
-        + (f"; histories in {out}" if out else "")
+        f"simulated {res.n_designs} design(s) of {name} ({source}) at dt = {args.dt:g} s, "
+        f"sampled every {options.output_interval:.3g} s ({samples:.0f} samples over the "
+        "corridor)" + (f"; histories in {out}" if out else "")
     )
+    if samples < MIN_CORRIDOR_SAMPLES:
+        print(
+            f"note: fewer than {MIN_CORRIDOR_SAMPLES} samples over the corridor; a smaller "
+            "--dt (and --output-interval) gives more"
+        )
+    if out and cfc:
+        print(f"filtered channel: {filtered_column(corridor, cfc)} (SAE J211 CFC {cfc:g})")
     if args.plot:
         from pedopt import plotting
 
-        corridor = study.corridors[name]
-        fig = plotting.plot_moment_deflection(res, corridor, cfc=args.cfc, speed_m_s=args.speed)
+        fig = plotting.plot_moment_deflection(res, corridor, cfc=cfc, speed_m_s=args.speed)
         print(f"plot: {plotting.save(fig, args.plot)}")
         note = plotting.speed_note(corridor, args.speed)
         if note:

@@ -28,6 +28,7 @@ from pedopt.fields import (
     lengths_mm,
     number,
     numbers,
+    units_hint,
 )
 from pedopt.model.segment import BENDING_PLANES, SegmentModel
 from pedopt.vocab import LOCATIONS
@@ -384,14 +385,22 @@ def _pad(table: Any, path: Path) -> dict[str, Any] | None:
     }
 
 
+MOTION_COLUMNS = ("time_ms", "displacement_mm")
+"""The header of a motion table file (``corridors build`` writes ``motion_table.csv`` so)."""
+
+
 def _motion(table: Any, path: Path) -> tuple[float | None, tuple | None]:
-    """A constant speed, or a (times s, displacements m) table, from ``[motion]``."""
+    """A constant speed, or a (times s, displacements m) table, from ``[motion]``.
+
+    ``table_ms_mm`` is either inline rows ``[[time_ms, displacement_mm], ...]`` or the path
+    (relative to the rig file) of a CSV with exactly the columns ``time_ms,displacement_mm``;
+    both are checked by the same rules (:func:`_motion_table`).
+    """
     motion = check_fields(
         table, path, "motion", [], ["speed_m_s", "table_ms_mm", "ramp_ms", "source"]
     )
     if ("speed_m_s" in motion) == ("table_ms_mm" in motion):
         raise ModelFileError(path, "motion", "give exactly one of speed_m_s or table_ms_mm")
-    speed = result = None
     if "speed_m_s" in motion:
         speed = number(motion["speed_m_s"], path, "motion.speed_m_s", positive=True)
         if not SPEED_M_S[0] <= speed <= SPEED_M_S[1]:
@@ -402,25 +411,126 @@ def _motion(table: Any, path: Path) -> tuple[float | None, tuple | None]:
                 f"{speed:g} m/s is implausible; expected {SPEED_M_S[0]:g} to "
                 f"{SPEED_M_S[1]:g} m/s{hint}",
             )
+        return speed, None
+    value = motion["table_ms_mm"]
+    if isinstance(value, str):
+        arr, source = _read_motion_file(value, path)
+        where, context = "", f" (the motion table of {path})"
     else:
-        arr = numbers(motion["table_ms_mm"], path, "motion.table_ms_mm")
-        if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 2:
+        arr = numbers(value, path, "motion.table_ms_mm")
+        if arr.ndim != 2 or arr.shape[1] != 2:
             raise ModelFileError(
                 path, "motion.table_ms_mm", "expected [[time_ms, displacement_mm], ...] rows"
             )
-        if arr[0, 0] != 0 or arr[0, 1] != 0 or np.any(np.diff(arr[:, 0]) <= 0):
+        source, where, context = path, "motion.table_ms_mm", ""
+    return None, _motion_table(arr, source, where, context)
+
+
+def _read_motion_file(value: str, rig: Path) -> tuple[np.ndarray, Path]:
+    """The rows of a ``time_ms,displacement_mm`` CSV named by the rig file."""
+    import csv
+
+    if not value.strip():
+        raise ModelFileError(rig, "motion.table_ms_mm", "'' is not a file path")
+    csv_path = Path(value) if Path(value).is_absolute() else rig.parent / value
+    where = f"the motion table of {rig}"
+    # the rows are numbered from the first under the header, as in the checks that follow
+    if not csv_path.is_file():
+        raise ModelFileError(
+            rig, "motion.table_ms_mm", f"{csv_path} does not exist (a path relative to the rig)"
+        )
+    try:
+        with open(csv_path, newline="", encoding="utf-8-sig") as handle:
+            rows = [r for r in csv.reader(handle) if any(c.strip() for c in r)]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ModelFileError(csv_path, "", f"cannot read it ({exc}); {where}") from None
+    header = tuple(c.strip() for c in rows[0]) if rows else ()
+    if header != MOTION_COLUMNS:
+        raise ModelFileError(
+            csv_path,
+            "header",
+            f"{','.join(header) or 'empty file'}; expected exactly the columns "
+            f"{','.join(MOTION_COLUMNS)} ({where})",
+        )
+    values = np.empty((len(rows) - 1, 2))
+    for k, row in enumerate(rows[1:], start=1):
+        if len(row) != 2:
             raise ModelFileError(
-                path,
-                "motion.table_ms_mm",
-                "expected times increasing from (0 ms, 0 mm)",
+                csv_path,
+                f"row {k}",
+                f"{len(row)} values; expected 2, {','.join(MOTION_COLUMNS)} ({where})",
             )
-        if np.any(np.diff(arr[:, 1]) < 0):
-            raise ModelFileError(
-                path, "motion.table_ms_mm", "the impactor must not move back (monotone travel)"
+        for j, cell in enumerate(row):
+            try:
+                values[k - 1, j] = float(cell)
+            except ValueError:
+                values[k - 1, j] = np.nan
+            if not np.isfinite(values[k - 1, j]):
+                raise ModelFileError(
+                    csv_path,
+                    f"row {k}",
+                    f"{MOTION_COLUMNS[j]} {cell.strip()!r} is not a number ({where})",
+                )
+    return values, csv_path
+
+
+def _motion_table(
+    arr: np.ndarray, source: Path, where: str, context: str = ""
+) -> tuple[tuple, tuple]:
+    """Check a (time ms, displacement mm) table, rows numbered from 1; return it in s, m.
+
+    The impactor starts at (0 ms, 0 mm) at first contact, its time increases and it never
+    moves back; its total travel and its speed between rows must be plausible for a bench
+    test (a value in metres or seconds is named as such).
+    """
+
+    def fail(row: int | None, rule: str) -> ModelFileError:
+        at = f"row {row}" if row is not None else ""
+        return ModelFileError(source, ": ".join(w for w in (where, at) if w), rule + context)
+
+    if arr.shape[0] < 2:
+        raise fail(None, "expected at least two rows, from (0 ms, 0 mm) on")
+    if arr[0, 0] != 0 or arr[0, 1] != 0:
+        raise fail(1, f"({arr[0, 0]:g} ms, {arr[0, 1]:g} mm); expected (0 ms, 0 mm), first contact")
+    for k in range(1, arr.shape[0]):
+        if arr[k, 0] <= arr[k - 1, 0]:
+            raise fail(
+                k + 1, f"time {arr[k, 0]:g} ms is not after {arr[k - 1, 0]:g} ms (times increase)"
             )
-        length_mm(arr[-1, 1], path, "motion.table_ms_mm (the last travel)", *TRAVEL_MM)
-        result = (tuple((arr[:, 0] * 1e-3).tolist()), tuple((arr[:, 1] * MM).tolist()))
-    return speed, result
+        if arr[k, 1] < arr[k - 1, 1]:
+            raise fail(
+                k + 1,
+                f"displacement {arr[k, 1]:g} mm is below {arr[k - 1, 1]:g} mm: the impactor "
+                "must not move back (monotone travel)",
+            )
+    last = arr[-1, 1]
+    if not TRAVEL_MM[0] <= last <= TRAVEL_MM[1]:
+        raise fail(
+            arr.shape[0],
+            f"the last travel {last:g} mm is implausible; expected {TRAVEL_MM[0]:g} to "
+            f"{TRAVEL_MM[1]:g} mm{units_hint(last, *TRAVEL_MM)}",
+        )
+    speed = np.diff(arr[:, 1]) / np.diff(arr[:, 0])  # mm/ms = m/s
+    fastest = int(np.argmax(speed))
+    if speed[fastest] > SPEED_M_S[1]:
+        hint = (
+            " (the times look like seconds: they are in ms)"
+            if speed[fastest] / 1000.0 <= SPEED_M_S[1]
+            else ""
+        )
+        raise fail(
+            fastest + 2,
+            f"{speed[fastest]:g} m/s since the row before is implausible; expected at most "
+            f"{SPEED_M_S[1]:g} m/s{hint}",
+        )
+    mean = last / arr[-1, 0]
+    if mean < SPEED_M_S[0]:
+        raise fail(
+            arr.shape[0],
+            f"a mean speed of {mean:g} m/s is implausible; expected at least {SPEED_M_S[0]:g} "
+            "m/s (times in ms, displacements in mm)",
+        )
+    return (tuple((arr[:, 0] * 1e-3).tolist()), tuple((arr[:, 1] * MM).tolist()))
 
 
 def load_rig_spec(name_or_path: str | Path) -> RigSpec:

@@ -17,7 +17,7 @@ import numpy as np
 from pedopt.model.space import Characteristics
 from pedopt.sim import forces, numpy_engine
 from pedopt.sim.numpy_engine import cross, pose, rotate
-from pedopt.sim.rig import Rig
+from pedopt.sim.rig import Rig, RigSpec
 from pedopt.sim.types import (
     ENERGY_TERMS,
     MOMENT_SUPPORTS,
@@ -39,6 +39,49 @@ def ram_velocity(t: np.ndarray | float, speed: float, ramp: float) -> np.ndarray
     if ramp <= 0:
         return speed + 0.0 * np.asarray(t)
     return speed * np.minimum(np.asarray(t) / ramp, 1.0)
+
+
+MIN_CORRIDOR_SAMPLES = 200
+"""Fewest history samples wanted over a corridor's duration (assumption, issue 22: at 6 m/s
+the 1e-4 s default gave five samples to fracture); :func:`output_interval_for`."""
+
+
+def time_to_travel(
+    spec: RigSpec, reach_m: float, ram_speed: float | None = None, ramp_s: float | None = None
+) -> float:
+    """When the impactor has travelled ``reach_m`` (s): the rig's table, else its speed.
+
+    ``ram_speed``/``ramp_s`` override the rig's constant speed and ramp (and, as in
+    :func:`motion`, a given speed replaces a table). A table that ends short of
+    ``reach_m`` gives its last time, where the simulation ends.
+    """
+    if ram_speed is None and spec.motion_table is not None:
+        ts, ds = (np.asarray(a, dtype=float) for a in spec.motion_table)
+        if reach_m >= ds[-1]:
+            return float(ts[-1])
+        i = int(np.searchsorted(ds, reach_m, side="left"))  # first point at or past the reach
+        if i == 0:
+            return 0.0
+        return float(ts[i - 1] + (reach_m - ds[i - 1]) / (ds[i] - ds[i - 1]) * (ts[i] - ts[i - 1]))
+    speed = float(ram_speed or spec.speed_m_s)
+    ramp = float(spec.ramp_s if ramp_s is None else ramp_s)
+    if ramp <= 0:
+        return reach_m / speed
+    if reach_m < 0.5 * speed * ramp:  # still easing up to speed (see ram_travel)
+        return float(np.sqrt(2.0 * reach_m * ramp / speed))
+    return reach_m / speed + 0.5 * ramp
+
+
+def output_interval_for(duration_s: float, dt: float, ceiling_s: float) -> float:
+    """The history sample interval for a corridor lasting ``duration_s``.
+
+    ``ceiling_s`` (the settings' ``output_interval_s``, else 1e-4 s) unless that gives the
+    corridor fewer than :data:`MIN_CORRIDOR_SAMPLES` samples; then ``duration_s / 200``
+    rounded down to a whole number of steps ``dt``, and never below one step.
+    """
+    if duration_s / MIN_CORRIDOR_SAMPLES >= ceiling_s:
+        return ceiling_s
+    return max(int(np.floor(duration_s / MIN_CORRIDOR_SAMPLES / dt + 1e-9)), 1) * dt
 
 
 def motion(rig: Rig, options: SimOptions) -> tuple[int, np.ndarray, np.ndarray, int]:
@@ -312,4 +355,15 @@ def simulate(rig: Rig, chars: Characteristics, options: SimOptions) -> Simulatio
     return res
 
 
-__all__ = ["allocate", "cross", "equilibrium", "motion", "prepare", "ram_travel", "simulate"]
+__all__ = [
+    "MIN_CORRIDOR_SAMPLES",
+    "allocate",
+    "cross",
+    "equilibrium",
+    "motion",
+    "output_interval_for",
+    "prepare",
+    "ram_travel",
+    "simulate",
+    "time_to_travel",
+]

@@ -52,6 +52,9 @@ ENERGY_INPUTS = ("ram_work", "gravity_work")
 WORK_RAM, WORK_DAMPING, WORK_FRICTION, WORK_SUPPORT, WORK_SKIN = range(5)
 WORK_SIZE = 5
 MOMENT_SUPPORTS = {"proximal": 0, "distal": 1, "mean": 2}
+DEFAULT_OUTPUT_INTERVAL_S = 1e-4
+"""History sampling when nothing sets it: 0.15 mm of ram travel at the paper's 1.5 m/s, so a
+40 mm corridor gets 270 samples; a study refines it for shorter tests (Study.sim_options)."""
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,7 @@ class SimOptions:
 
     travel: float
     dt: float = 1e-5
-    output_interval: float = 1e-4
+    output_interval: float = DEFAULT_OUTPUT_INTERVAL_S
     gravity: bool = True
     moment_support: str | None = None
     stop_moment: float | np.ndarray | None = None
