@@ -22,6 +22,7 @@ import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -38,12 +39,15 @@ from simcases import (
 )
 
 from pedopt import cli
+from pedopt.cli.simulate import histories
 from pedopt.model import ParameterSpace, load_segment
 from pedopt.model.segment import ModelFileError, SegmentModel
 from pedopt.model.space import Characteristics
+from pedopt.objectives import measured_channel, measured_moment
+from pedopt.optimise.settings import load_settings
 from pedopt.sim import numpy_engine
 from pedopt.sim.rig import Rig, build_rig, load_rig_spec
-from pedopt.sim.simulate import prepare, simulate
+from pedopt.sim.simulate import prepare, simulate, time_to_travel
 from pedopt.sim.types import Problem, SimOptions
 from pedopt.study import load_study
 
@@ -761,3 +765,142 @@ def test_pedopt_simulate_study_measures_as_its_rig_file_says(tmp_path):
     moment = h["reaction_proximal_N"] * h["arm_proximal_mm"] * 1e-3
     np.testing.assert_allclose(h["moment_Nm"], moment, rtol=0, atol=1e-9 * moment.abs().max())
     assert (h["moment_Nm"] - h["reaction_distal_N"] * h["arm_distal_mm"] * 1e-3).abs().max() > 1.0
+
+
+# --------------------------------------------------------------------------- output interval
+
+
+def test_the_shipped_configurations_keep_their_1e4_s_sampling():
+    # 37-40 mm at 1.5 m/s is 25-27 ms: 1e-4 s already gives each corridor over 200 samples
+    settings = load_settings("default")
+    for segment in ("leg", "thigh"):
+        study = load_study(segment)
+        for name in study.configurations:
+            assert study.sim_options(name).output_interval == 1e-4
+            assert study.options_from_settings(name, settings).output_interval == 1e-4
+            assert study.corridor_duration(name) / 1e-4 > 200
+
+
+def test_a_short_test_is_sampled_at_least_200_times_over_its_corridor():
+    study = load_study("leg")
+    # 40 mm at 6 m/s lasts 6.7 ms: 1e-4 s would give 67 samples; 200 need 3.3e-5 s, which
+    # rounds down to 3 steps of 1e-5 s
+    options = study.sim_options("leg_mid_span", ram_speed=6.0)
+    assert options.output_interval == pytest.approx(3e-5, rel=1e-12)
+    assert study.corridor_duration("leg_mid_span", 6.0) / options.output_interval >= 200
+    # a finer step refines it further; the interval is never finer than one step
+    assert study.sim_options("leg_mid_span", ram_speed=6.0, dt=1e-6).output_interval == (
+        pytest.approx(33e-6, rel=1e-12)
+    )
+    assert study.sim_options("leg_mid_span", ram_speed=300.0).output_interval == 1e-5
+    # an explicit interval is kept
+    assert study.sim_options("leg_mid_span", ram_speed=6.0, output_interval=1e-4).output_interval
+    assert study.sim_options("leg_mid_span", output_interval=5e-5).output_interval == 5e-5
+
+
+def test_the_duration_follows_the_rigs_motion(tmp_path):
+    # a ramp: 0.5 v T of travel while easing up, then v; a table: the time it reaches the end
+    ramp = load_rig_spec(_written(tmp_path, "ramp", leg(("motion", "ramp_ms", "2.0"))))
+    assert time_to_travel(ramp, 1.5e-3) == pytest.approx(2e-3, rel=1e-12)  # 0.5 x 1.5 x 2
+    assert time_to_travel(ramp, 30e-3) == pytest.approx(20e-3 + 1e-3, rel=1e-12)
+    table = leg(
+        ("motion", "speed_m_s", None), ("motion", "table_ms_mm", "[[0, 0], [2, 4], [6, 6]]")
+    )
+    spec = load_rig_spec(_written(tmp_path, "table", table))
+    assert time_to_travel(spec, 5e-3) == pytest.approx(4e-3, rel=1e-12)
+    assert time_to_travel(spec, 9e-3) == pytest.approx(6e-3, rel=1e-12)  # the table's end
+    assert time_to_travel(spec, 5e-3, ram_speed=2.0) == pytest.approx(2.5e-3, rel=1e-12)
+
+
+def _written(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _simulate_cli(tmp_path: Path, *extra: str) -> pd.DataFrame:
+    out = tmp_path / "h.csv"
+    argv = ["simulate", "leg", "--location", "mid_span", "--out", str(out), *extra]
+    assert cli.main(argv) == 0
+    return pd.read_csv(out)
+
+
+def test_simulate_output_interval_sets_the_histories_sampling(tmp_path, capsys):
+    h = _simulate_cli(tmp_path, "--output-interval", "5e-5", "--cfc", "0")
+    np.testing.assert_allclose(np.diff(h["time_s"]), 5e-5, rtol=1e-9)
+    assert "sampled every 5e-05 s (533 samples over the corridor)" in capsys.readouterr().out
+    # without it, a 6 m/s test is sampled finer than the default 1e-4 s
+    h = _simulate_cli(tmp_path, "--speed", "6", "--cfc", "0")
+    np.testing.assert_allclose(np.diff(h["time_s"]), 3e-5, rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--output-interval", "0"], "--output-interval 0: expected a sample interval in s, at"),
+        (["--output-interval", "5e-6"], "at least the time step --dt 1e-05 s"),
+        (["--output-interval", "1.5e-5"], "--output-interval 1.5e-05: expected a whole number"),
+        (["--output-interval", "nan"], "--output-interval nan: expected a sample interval"),
+        (
+            ["--output-interval", "2e-4", "--cfc", "1000"],
+            "--output-interval 0.0002: expected less than 0.00012 s, the coarsest sampling "
+            "CFC 1000 can filter",
+        ),
+        # the study's own class (180) resolves 2e-4 s but not 8e-4 s
+        (["--output-interval", "8e-4"], "the coarsest sampling CFC 180 can filter"),
+    ],
+)
+def test_simulate_refuses_a_bad_output_interval(extra, message, monkeypatch, capsys):
+    monkeypatch.setattr("pedopt.sim.simulate.simulate", _no_simulation)
+    assert cli.main(["simulate", "leg", "--location", "mid_span", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+
+
+def _no_simulation(*args, **kwargs):
+    raise AssertionError("simulated before the option was checked")
+
+
+# --------------------------------------------------------------------------- filtered channel
+
+
+def test_simulate_out_holds_the_filtered_channel_f1_compares(tmp_path, capsys):
+    h = _simulate_cli(tmp_path)
+    columns = list(h.columns)
+    assert columns[columns.index("moment_Nm") + 1] == "moment_filtered_cfc180_Nm"
+    assert "filtered channel: moment_filtered_cfc180_Nm (SAE J211 CFC 180)" in (
+        capsys.readouterr().out
+    )
+    # the objective's own computation on the same run (the study's moment_filter_cfc)
+    study = load_study("leg")
+    settings = load_settings("default")
+    assert settings.objectives.moment_filter_cfc == 180
+    res = simulate(
+        study.rigs["leg_mid_span"],
+        study.space.decode(study.space.table4()),
+        study.sim_options("leg_mid_span", dt=1e-5),
+    )
+    expected = measured_moment(res, settings.objectives.moment_filter_cfc)[0]
+    np.testing.assert_allclose(h["moment_Nm"], res.moment[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(h["moment_filtered_cfc180_Nm"], expected, rtol=0, atol=1e-9)
+    # and it is filtered: the raw moment rings, the filtered one much less
+    assert np.abs(h["moment_filtered_cfc180_Nm"] - h["moment_Nm"]).max() > 1.0
+    # --cfc names the class; 0 writes the raw channels only
+    h = _simulate_cli(tmp_path, "--cfc", "60")
+    expected60 = measured_moment(res, 60.0)[0]
+    np.testing.assert_allclose(h["moment_filtered_cfc60_Nm"], expected60, rtol=0, atol=1e-9)
+    assert not any("filtered" in c for c in _simulate_cli(tmp_path, "--cfc", "0").columns)
+
+
+@pytest.mark.parametrize("channel", ["impactor", "supports"])
+def test_a_force_rigs_histories_hold_the_filtered_force_beside_its_raw_one(channel, tmp_path):
+    res = short_run(from_text(tmp_path, leg(("measurement", "force", f'"{channel}"'))))
+    corridor = SimpleNamespace(quantity="force", abscissa="time")
+    table = histories(res, corridor, 1000.0)
+    raw = "support_force_N" if channel == "supports" else "ram_force_N"
+    columns = list(table.columns)
+    assert columns[columns.index(raw) + 1] == "force_filtered_cfc1000_N"
+    expected = measured_channel(res, "force", "time", 1000.0)[1][0]
+    ok = np.isfinite(res.deflection[0])
+    np.testing.assert_allclose(table["force_filtered_cfc1000_N"], expected[ok], rtol=0, atol=0)
+    np.testing.assert_array_equal(table[raw], res.measured_force[0, ok])
