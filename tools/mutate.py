@@ -351,6 +351,50 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_objectives_known.py",),
         "f2's restraint ratio inverted (elastic over dynamic torque)",
     ),
+    # ---- issue 22: the test as it was run
+    Mutation(
+        "cfc_scipy_default_padding",
+        "pedopt/filters.py",
+        "return np.moveaxis(backward[..., ::-1][..., :n], -1, axis)",
+        'return np.moveaxis(__import__("scipy.signal").signal.filtfilt(b, a, x), -1, axis)',
+        ("tests/test_filters_padding.py",),
+        "the CFC filter back on scipy's 9-sample odd padding (a fast rise starts below zero)",
+    ),
+    Mutation(
+        "cfc_no_end_padding",
+        "pedopt/filters.py",
+        "m = int(min(n - 1, np.ceil(END_PAD_TIME_CONSTANTS * time_constant_samples(a))))",
+        "m = 0",
+        ("tests/test_filters_padding.py::test_end_follows_the_trend",),
+        "the CFC filter's record not extended past its end (a rising end filtered low)",
+    ),
+    Mutation(
+        "histories_filtered_channel_raw",
+        "pedopt/cli/simulate.py",
+        "filtered = corridor_channel(result, corridor, cfc)[1]",
+        "filtered = corridor_channel(result, corridor, 0.0)[1]",
+        (
+            f"{RIG}::test_simulate_out_holds_the_filtered_channel_f1_compares",
+            f"{RIG}::test_a_force_rigs_histories_hold_the_filtered_force_beside_its_raw_one",
+        ),
+        "simulate --out labels the raw channel as the filtered one f1 compares",
+    ),
+    Mutation(
+        "output_interval_ignores_duration",
+        "pedopt/sim/simulate.py",
+        "if duration_s / MIN_CORRIDOR_SAMPLES >= ceiling_s:",
+        "if True:",
+        (f"{RIG}::test_a_short_test_is_sampled_at_least_200_times_over_its_corridor",),
+        "a short test sampled at the default 1e-4 s (five samples to a 6 m/s fracture)",
+    ),
+    Mutation(
+        "motion_table_speed_unchecked",
+        "pedopt/sim/rig.py",
+        "if speed[fastest] > SPEED_M_S[1]:",
+        "if False:",
+        ("tests/test_rig_motion_file.py",),
+        "a motion table written in seconds read as milliseconds without a word",
+    ),
 )
 
 
