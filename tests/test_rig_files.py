@@ -904,3 +904,26 @@ def test_a_force_rigs_histories_hold_the_filtered_force_beside_its_raw_one(chann
     ok = np.isfinite(res.deflection[0])
     np.testing.assert_allclose(table["force_filtered_cfc1000_N"], expected[ok], rtol=0, atol=0)
     np.testing.assert_array_equal(table[raw], res.measured_force[0, ok])
+
+
+def test_simulate_filters_with_the_studys_own_class(tmp_path, capsys):
+    # a study whose optimiser profile compares CFC 60: its histories carry that channel
+    settings = (REPO / "configs" / "optimise.toml").read_text()
+    assert settings.count("moment_filter_cfc = 180") == 2  # default and quick profiles
+    (tmp_path / "mine.toml").write_text(
+        settings.replace("moment_filter_cfc = 180", "moment_filter_cfc = 60")
+    )
+    study = write_study(tmp_path, LEG_TEXT)
+    study.write_text('optimiser = "mine.toml"\n' + study.read_text())
+    out = tmp_path / "h.csv"
+    argv = ["simulate", "--study", str(study), "--configuration", "leg_mid_span"]
+    assert cli.main([*argv, "--out", str(out)]) == 0
+    assert "moment_filtered_cfc60_Nm" in pd.read_csv(out).columns
+    # a study folder copied without its settings: the shipped class, and a note saying so
+    (tmp_path / "mine.toml").unlink()
+    capsys.readouterr()
+    assert cli.main([*argv, "--out", str(out)]) == 0
+    assert "moment_filtered_cfc180_Nm" in pd.read_csv(out).columns
+    assert f"note: the study's optimiser settings {tmp_path / 'mine.toml'} do not exist" in (
+        capsys.readouterr().out
+    )

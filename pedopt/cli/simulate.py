@@ -156,6 +156,14 @@ def study_filter_cfc(args: argparse.Namespace) -> float:
     from pedopt.study import study_optimiser
 
     settings_file, profile = study_optimiser(study_target(args))
+    if settings_file is not None and not settings_file.is_file():
+        # only the class is wanted here; a study folder copied without its settings still runs
+        cfc = load_settings("default").objectives.moment_filter_cfc
+        print(
+            f"note: the study's optimiser settings {settings_file} do not exist; the filtered "
+            f"channel uses the shipped default profile's CFC {cfc:g} (--cfc sets it)"
+        )
+        return cfc
     return load_settings(profile or "default", settings_file).objectives.moment_filter_cfc
 
 
