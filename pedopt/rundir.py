@@ -62,14 +62,22 @@ def model_digest(path: Path) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def rig_digest(spec: Any) -> str:
+    """Hash of a rig: its file's content and the motion table it resolves to (a table may
+    live in a CSV the rig file names, which the file's own digest would not see)."""
+    text = json.dumps(load_toml(spec.source_path), sort_keys=True, default=str)
+    if spec.motion_table is not None:
+        text += json.dumps(spec.motion_table)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def resolved_config(study: Study, settings: OptimiseSettings) -> dict[str, Any]:
     """The complete run configuration written to ``config.toml`` and compared on resume."""
-    rig_files = {n: r.spec.source_path for n, r in study.rigs.items()}
     return {
         "segment": study.segment,
         "study": str(study.source_path),
         "study_digest": model_digest(study.source_path),
-        "rig_digests": {n: model_digest(p) for n, p in rig_files.items()},
+        "rig_digests": {n: rig_digest(r.spec) for n, r in study.rigs.items()},
         "corridor_dir": str(study.corridor_dir),
         "corridor_digest": corridor_digest(study),
         "corridors": {n: c.provenance for n, c in study.corridors.items()},
@@ -258,10 +266,10 @@ def open_run(
         )
     for name, rig in study.rigs.items():
         recorded = config.get("rig_digests", {}).get(name)
-        if recorded is not None and model_digest(rig.spec.source_path) != recorded:
+        if recorded is not None and rig_digest(rig.spec) != recorded:
             raise UserError(
-                f"the rig file {rig.spec.source_path} changed since run {run_dir}; expected "
-                "the rig the run used"
+                f"the rig file {rig.spec.source_path} (or the motion table it names) changed "
+                f"since run {run_dir}; expected the rig the run used"
             )
     manifest_path = run_dir / MANIFEST
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}

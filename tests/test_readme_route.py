@@ -145,5 +145,26 @@ def test_route_calibration_fits(route: dict[str, object]) -> None:
     assert selected["f1"] <= FIT_F1, selected["f1"]
 
 
-FIT_F1 = 0.05
-"""Largest f1 of the route's quick calibration (see the closing note for the measured one)."""
+FIT_F1 = 0.04
+"""Largest f1 of the route's quick calibration (measured: 0.033)."""
+
+
+def test_route_run_is_tied_to_its_motion_table(route: dict[str, object]) -> None:
+    """The run's rig digest covers the CSV its rig names: a changed table is refused."""
+    from pedopt.errors import UserError
+    from pedopt.rundir import open_run
+
+    work = route["work"]
+    assert isinstance(work, Path)
+    open_run(work / "runs" / "raw")
+    table = work / "motion_table.csv"
+    text = table.read_text()
+    frame = pd.read_csv(table)
+    frame["displacement_mm"] *= 1.01
+    frame.to_csv(table, index=False)
+    try:
+        with pytest.raises(UserError, match="motion table it names"):
+            open_run(work / "runs" / "raw")
+    finally:
+        table.write_text(text)
+    open_run(work / "runs" / "raw")

@@ -116,9 +116,10 @@ def drift_run(name: str, st: Study, speed: float) -> tuple[float, float]:
     """
     corridor = st.corridors[name]
     end = corridor.max_deflection_m
-    # every 1e-4 s (SimOptions' and the optimiser's default): the drift is a maximum over
-    # samples, and sparser sampling (test_simulator samples every 0.15 mm of travel) reads
-    # the 0.01 m/s drift up to 0.015 mm low
+    # every 1e-4 s (SimOptions' and the optimiser's default; finer at 5 m/s, where 200
+    # samples over the corridor need it): the drift is a maximum over samples, and sparser
+    # sampling (test_simulator samples every 0.15 mm of travel) reads the 0.01 m/s drift up
+    # to 0.015 mm low
     options = st.sim_options(name, ram_speed=speed)
     res = simulate(st.rigs[name], st.space.decode(st.space.table4()), options)
     if res.status[0] != OK:
