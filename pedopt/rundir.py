@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ import pandas as pd
 
 from pedopt.config import load_toml
 from pedopt.errors import UserError
+from pedopt.numerics import NUMERICS_VERSION, resimulation_note, run_numerics
 from pedopt.run_settings import OptimiseSettings, settings_from_dict
 from pedopt.study import Study, load_study
 
@@ -75,6 +77,7 @@ def resolved_config(study: Study, settings: OptimiseSettings) -> dict[str, Any]:
     """The complete run configuration written to ``config.toml`` and compared on resume."""
     return {
         "segment": study.segment,
+        "numerics": NUMERICS_VERSION,
         "study": str(study.source_path),
         "study_digest": model_digest(study.source_path),
         "rig_digests": {n: rig_digest(r.spec) for n, r in study.rigs.items()},
@@ -140,6 +143,12 @@ class RunData:
     study: Study
     manifest: dict[str, Any] = field(default_factory=dict)
     selected: dict[str, Any] | None = None
+    _noted: bool = field(default=False, repr=False, compare=False)
+
+    @property
+    def numerics(self) -> int:
+        """The numerics version the run was made with (:mod:`pedopt.numerics`)."""
+        return run_numerics(self.config)
 
     @property
     def segment(self) -> str:
@@ -153,7 +162,13 @@ class RunData:
         return pd.read_csv(path)
 
     def sim_options(self, name: str, **changes: Any) -> Any:
-        """The run's simulation options for one configuration (as the driver built them)."""
+        """The run's simulation options for one configuration (as the driver built them).
+
+        Re-simulating a run made with other numerics says so, once (on stderr)."""
+        note = resimulation_note(self.dir, self.config)
+        if note is not None and not self._noted:
+            self._noted = True
+            print(f"pedopt: {note}", file=sys.stderr)
         return self.study.options_from_settings(name, self.settings, **changes)
 
     def require_selected(self) -> dict[str, Any]:

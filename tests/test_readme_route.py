@@ -168,3 +168,38 @@ def test_route_run_is_tied_to_its_motion_table(route: dict[str, object]) -> None
     finally:
         table.write_text(text)
     open_run(work / "runs" / "raw")
+
+
+def test_a_run_of_other_numerics_is_read_and_resimulated_with_a_note(
+    route: dict[str, object], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Reading commands work on a run made with other numerics; re-simulation says so once."""
+    import tomllib
+
+    import tomli_w
+
+    from pedopt import cli
+    from pedopt.numerics import NUMERICS_VERSION
+    from pedopt.rundir import open_run
+
+    work = route["work"]
+    assert isinstance(work, Path)
+    run_dir = work / "runs" / "raw"
+    config_path = run_dir / "config.toml"
+    text = config_path.read_text()
+    assert tomllib.loads(text)["numerics"] == NUMERICS_VERSION
+    old = tomllib.loads(text)
+    old.pop("numerics")  # as a run made before the version was recorded
+    config_path.write_text(tomli_w.dumps(old))
+    try:
+        run = open_run(run_dir)
+        assert run.numerics == 1
+        capsys.readouterr()
+        run.sim_options("femur_pivot_pad")
+        run.sim_options("femur_pivot_pad")
+        err = capsys.readouterr().err
+        assert err.count("made with numerics version 1") == 1
+        assert f"use version {NUMERICS_VERSION}" in err
+        assert cli.main(["export", str(run_dir), "--out", str(work / "old.json")]) == 0
+    finally:
+        config_path.write_text(text)

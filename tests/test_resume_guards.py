@@ -93,3 +93,37 @@ def test_changed_model_file_is_refused(interrupted_run):
     with pytest.raises(ValueError, match="model_digest") as refused:
         _resume(out, corridors, settings)
     assert "corridor_digest" not in str(refused.value)
+
+
+def _set_numerics(run_dir, value):
+    import tomllib
+
+    import tomli_w
+
+    config = tomllib.loads((run_dir / "config.toml").read_text())
+    if value is None:
+        config.pop("numerics")
+    else:
+        config["numerics"] = value
+    (run_dir / "config.toml").write_text(tomli_w.dumps(config))
+
+
+def test_run_records_its_numerics_version(interrupted_run):
+    import tomllib
+
+    from pedopt.numerics import NUMERICS_VERSION
+
+    out, _, _, _ = interrupted_run
+    assert tomllib.loads((out / "config.toml").read_text())["numerics"] == NUMERICS_VERSION
+
+
+@pytest.mark.parametrize("recorded", [None, 1])  # a run made before the version was recorded
+def test_resume_across_numerics_is_refused(interrupted_run, recorded):
+    from pedopt.errors import UserError
+
+    out, corridors, _, settings = interrupted_run
+    _set_numerics(out, recorded)
+    with pytest.raises(UserError, match="made with numerics version 1") as refused:
+        _resume(out, corridors, settings)
+    text = str(refused.value)
+    assert "\n" not in text and "--out" in text and "would not compare" in text

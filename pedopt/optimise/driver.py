@@ -36,6 +36,7 @@ from pedopt.config import load_toml, repo_root
 from pedopt.doe import DOEState, run_doe
 from pedopt.errors import RunInterrupted, UserError
 from pedopt.io import atomic_write_files, atomic_write_json, atomic_write_text, check_writable
+from pedopt.numerics import resume_refusal
 from pedopt.optimise.evaluate import METRICS, Evaluator
 from pedopt.optimise.outputs import RunResult, write_outputs
 from pedopt.optimise.problem import CalibrationProblem
@@ -527,6 +528,9 @@ def _open_resumed(
             f"{run_dir} is a {stored.get('segment')!r} run; cannot resume it as "
             f"a {segment!r} optimisation"
         )
+    refusal = resume_refusal(run_dir, stored)
+    if refusal is not None:
+        raise UserError(refusal)
     changes = config_differences(stored, json.loads(json.dumps(config)))
     if changes:
         raise UserError(
