@@ -12,12 +12,16 @@ corridor average (:mod:`pedopt.rating`), averaged over configurations, so the ca
 minimises what the field reports. The fraction of grid points inside the lower-upper band
 is reported per configuration either way.
 
-f2, dynamic/static ratio (Schreiber et al.: dynamic strength and stiffness
-1.69 x static): at the sample of peak segment moment within the corridor's
-range, every restraint whose elastic torque is at least
+f2, dynamic/static ratio (``f2 = "ratio"``, the default; the shipped leg and thigh
+target is Schreiber et al.'s whole-leg 1.69: dynamic strength and stiffness 1.69 x static;
+a study states its own, :mod:`pedopt.study`): at the sample of peak segment moment within
+the corridor's range, every restraint whose elastic torque is at least
 ``ratio_min_share`` of the largest elastic torque there contributes
 ``|(elastic + damping) / elastic - target_ratio|``; f2 is the mean of those
-terms over restraints and configurations.
+terms over restraints and configurations. With ``f2 = "none"`` the search has one
+objective: f2 is 0 for every design (the column stays, constant, so the DOE, NSGA-II and
+every table keep their shape; a constant objective leaves NSGA-II ranking on f1 alone),
+the ratio is still reported per configuration, and it no longer fails a design.
 
 The compared channel (and the moment f2 reads) is first passed through an SAE J211 CFC
 filter (``moment_filter_cfc``; 0 disables it), as test data are before corridors are
@@ -45,7 +49,15 @@ METRICS: tuple[str, ...] = ("nrms", "rms_Nm", "inside", "ratio_error", "status")
 """Per-configuration metrics of every evaluation (``rms_Nm`` is in the corridor's unit:
 Nm, or N for a force corridor)."""
 F1_CHOICES: tuple[str, ...] = ("nrms", "iso18571")
+F2_CHOICES: tuple[str, ...] = ("ratio", "none")
 RATING_METRIC = "iso18571"
+SCHREIBER_RATIO = 1.69
+SCHREIBER_SOURCE = (
+    "Schreiber, Crandall, Hurwitz, Nusholtz 1998, Int J Crashworthiness 3(3):295-308: "
+    "dynamic whole-leg breaking strength 69 % above quasi-static (literature-facts.md); "
+    "applying it to stiffness is an assumption"
+)
+"""The shipped leg and thigh target of f2 and where it comes from (literature-facts.md)."""
 
 
 @dataclass(frozen=True)
@@ -58,10 +70,13 @@ class ObjectiveSettings:
     moment_filter_cfc: float = 0.0
     f1: str = "nrms"
     rating_points: int = rating.DEFAULT_N_POINTS
+    f2: str = "ratio"
 
     def __post_init__(self) -> None:
         if self.f1 not in F1_CHOICES:
             raise UserError(f"f1 = {self.f1!r}; expected one of {', '.join(F1_CHOICES)}")
+        if self.f2 not in F2_CHOICES:
+            raise UserError(f"f2 = {self.f2!r}; expected one of {', '.join(F2_CHOICES)}")
         n = self.rating_points
         if (
             isinstance(n, bool)
@@ -226,12 +241,16 @@ def configuration_metrics(
         x, values = corridor_channel(result, corridor, settings.moment_filter_cfc)
     fit = corridor_fit(x, np.where(result.status[:, None] == OK, values, np.nan), corridor)
     ratio = ratio_error(result, corridor, settings, moment)
-    failed = (result.status != OK) | ~np.isfinite(fit["nrms"]) | ~np.isfinite(ratio["ratio_error"])
+    failed = (result.status != OK) | ~np.isfinite(fit["nrms"])
+    if settings.f2 == "ratio":  # with f2 off an undefined ratio is reported, not penalised
+        failed |= ~np.isfinite(ratio["ratio_error"])
     out = {
         "nrms": np.where(failed, settings.penalty, fit["nrms"]),
         "rms_Nm": np.where(failed, np.nan, fit["rms_Nm"]),
         "inside": np.where(failed, 0.0, fit["inside"]),
-        "ratio_error": np.where(failed, settings.penalty, ratio["ratio_error"]),
+        "ratio_error": np.where(
+            failed, settings.penalty if settings.f2 == "ratio" else np.nan, ratio["ratio_error"]
+        ),
         "status": result.status.astype(int),
         "failed": failed,
     }
@@ -247,7 +266,7 @@ def combine(
     """Objectives (N, 2): f1 (mean normalised RMS, or mean 1 - ISO rating) and mean ratio error.
 
     With ``settings.f1 == "iso18571"`` a configuration whose rating is NaN (failed or not
-    rated) contributes ``settings.penalty``.
+    rated) contributes ``settings.penalty``. With ``settings.f2 == "none"`` f2 is 0.
     """
     if settings is not None and settings.f1 == "iso18571":
         terms = [
@@ -257,5 +276,8 @@ def combine(
     else:
         terms = [m["nrms"] for m in per_config.values()]
     f1 = np.mean(terms, axis=0)
-    f2 = np.mean([m["ratio_error"] for m in per_config.values()], axis=0)
+    if settings is not None and settings.f2 == "none":
+        f2 = np.zeros_like(f1)
+    else:
+        f2 = np.mean([m["ratio_error"] for m in per_config.values()], axis=0)
     return np.column_stack([f1, f2])

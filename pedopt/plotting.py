@@ -294,6 +294,7 @@ def plot_pareto(
     title: str,
     banner: str = "",
     f1_label: str = "f1: mean normalised RMS moment error (dimensionless)",
+    f2_off: bool = False,
 ) -> Figure:
     """Every evaluated design and the front in (f1, f2), on log axes, beside the front
     alone.
@@ -301,8 +302,13 @@ def plot_pareto(
     The left panel holds every design; the right one zooms on the front, with labelled
     ticks inside its range (a front narrower than a decade otherwise gets none). f2 is
     never negative but can be exactly 0 (every counted restraint at the target ratio);
-    those designs sit on the axis floor and a note says so.
+    those designs sit on the axis floor and a note says so. With ``f2_off`` (a
+    single-objective search, f2 0 throughout) f1 is drawn against the evaluation number.
     """
+    if f2_off:
+        return _plot_single_objective(
+            evaluations, n_doe=n_doe, penalty=penalty, title=title, banner=banner, label=f1_label
+        )
     fig = Figure(figsize=(12.4, 5.0))
     ax_all, ax_front = fig.subplots(1, 2)
     ok = evaluations[(evaluations.f1 < penalty) & (evaluations.f2 < penalty)]
@@ -490,6 +496,33 @@ def plot_convergence(history: pd.DataFrame, *, title: str, banner: str = "") -> 
     return fig
 
 
+def _plot_single_objective(
+    evaluations: pd.DataFrame, *, n_doe: int, penalty: float, title: str, banner: str, label: str
+) -> Figure:
+    """f1 of every evaluated design against its evaluation number, and the best so far."""
+    fig = Figure(figsize=(8.4, 5.0))
+    ax = fig.add_subplot()
+    ok = evaluations[evaluations.f1 < penalty]
+    is_doe = ok["eval"] < n_doe
+    ax.scatter(ok["eval"][is_doe], ok.f1[is_doe], s=8, c="0.7", label="DOE designs")
+    ax.scatter(ok["eval"][~is_doe], ok.f1[~is_doe], s=8, c="tab:blue", alpha=0.35, label="NSGA-II")
+    best = evaluations.f1.where(evaluations.f1 < penalty).cummin()
+    ax.plot(evaluations["eval"], best, c="tab:red", lw=1.5, label="best so far")
+    ax.set_yscale("log")
+    ax.set_xlabel("evaluation", fontsize=9)
+    ax.set_ylabel(label, fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, loc="upper right")
+    fig.suptitle(
+        f'{title}: single-objective search (f2 = "none": no Pareto front, the best f1)',
+        fontsize=10,
+        y=0.95,
+    )
+    _banner(fig, banner)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
+    return fig
+
+
 def plot_injury(rows: pd.DataFrame, *, banner: str = "") -> Figure:
     """Restraint moments at 50 % risk (elastic and damping parts) beside the paper's."""
     fig = Figure(figsize=(1.9 * len(rows) + 3.5, 4.2))
@@ -507,7 +540,8 @@ def plot_injury(rows: pd.DataFrame, *, banner: str = "") -> Figure:
         color="tab:cyan",
         label="pedopt: damping",
     )
-    ax.bar(x + 0.2, paper, 0.4, color="0.55", label="paper (Kerrigan et al.)")
+    if np.isfinite(paper).any():  # the paper's values exist for its own configurations only
+        ax.bar(x + 0.2, paper, 0.4, color="0.55", label="paper (Kerrigan et al.)")
     for i, status in enumerate(rows["status"]):
         if status != "reached":
             ax.text(x[i] - 0.2, 5, status.replace("_", " "), rotation=90, ha="center", va="bottom")
@@ -758,9 +792,11 @@ def plot_validation(
     corridors: Sequence[Corridor],
     *,
     banner: str = "",
+    target_label: str = "target",
 ) -> Figure:
     """Dynamic against quasi-static: the selected design's curves, and the ratios of every
-    design in ``frame`` (the title says whether that is the selected design alone)."""
+    design in ``frame`` (the title says whether that is the selected design alone);
+    ``target_label`` names the target ratio's source (the study's, or Schreiber et al.'s)."""
     ordered = [c for c in anatomical(corridors) if c.name in curves]
     fig = Figure(figsize=(4.3 * len(ordered) + 4.8, 4.3))
     axes = fig.subplots(1, len(ordered) + 1, squeeze=False)[0]
@@ -792,8 +828,9 @@ def plot_validation(
                     color="C0" if column == "peak_ratio" else "C1",
                     label=label if i == 0 else None,
                 )
-    target = float(frame["target_ratio"].iloc[0]) if len(frame) else 1.69
-    ax.axhline(target, color="k", ls="--", lw=1, label=f"Schreiber et al. {target:g}")
+    if len(frame):
+        target = float(frame["target_ratio"].iloc[0])
+        ax.axhline(target, color="k", ls="--", lw=1, label=f"{target_label} {target:g}")
     ax.axhline(1.0, color="0.6", lw=0.8)
     ax.set_xticks(x, names, rotation=20, fontsize=8)
     ax.set_ylabel("dynamic / quasi-static")

@@ -33,6 +33,7 @@ from pedopt.rundir import PARETO, REPORT, RunData, open_run
 from pedopt.sim.types import STATUS_NAMES
 from pedopt.uncertainty import files as uncertainty_files
 from pedopt.uncertainty.spread import interval_text
+from pedopt.vocab import SEGMENTS
 
 REPORT_NAME = REPORT
 PARETO_INLINE_ROWS = 10
@@ -114,8 +115,9 @@ def _warning(run: RunData) -> str:
         f"</strong><p>{len(odd)} of {len(run.study.corridors)} corridors of this run are "
         f"{_e(' / '.join(kinds))}: {_e(', '.join(c.name for c in odd))}. Every fit, design "
         "and injury moment below is calibrated against them and is only as good as the "
-        "assumptions they were built from; it is not a reproduction of the paper's results."
-        "</p>"
+        "assumptions they were built from"
+        + ("; it is not a reproduction of the paper's results." if run.segment in SEGMENTS else ".")
+        + "</p>"
         + (
             f"<details><summary>How they were made</summary><ul>{notes}</ul></details>"
             if notes
@@ -139,6 +141,8 @@ def _summary(run: RunData) -> str:
         ["stop reason", _e(m.get("stop_reason", "?"))],
         ["time step / output interval", f"{s.dt_s:g} s / {s.output_interval_s:g} s"],
         ["selection", f"{_e(s.selection.rule)}, weights {_e(list(s.selection.weights))}"],
+        ["f1", _e(s.objectives.f1)],
+        ["f2 (dynamic/static ratio)", _e(run.study.ratio_text(s.objectives))],
         ["corridor folder", _e(c["corridor_dir"])],
         ["corridor digest", _e(c["corridor_digest"])],
         ["model config", _e(c.get("model_config", ""))],
@@ -208,9 +212,15 @@ def _pareto(run: RunData) -> str:
     lead = f"the {len(top)} best-fitting are shown"
     if extra:
         lead += " and, below them, the selected design"
+    single = (
+        ' f2 is off (the study\'s [objectives] f2 = "none"): the search had f1 alone, f2 is 0 '
+        "for every design, so the front is the best f1."
+        if run.settings.objectives.f2 == "none"
+        else ""
+    )
     out = [
         f"<p>{len(rows)} designs on the front, sorted by f1; {lead}, the selected design "
-        "highlighted. f1 and f2 are dimensionless.</p>",
+        f"highlighted. f1 and f2 are dimensionless.{_e(single)}</p>",
         _table(header, inline, marked={k for k, j in enumerate(shown) if j in marked}),
     ]
     if len(rows) > len(top):
@@ -372,7 +382,13 @@ def _flags(sel: dict[str, Any], tables: dict[str, Any]) -> str:
     )
 
 
+def _has_paper(values: pd.Series) -> bool:
+    """The paper's values exist only for its own configurations (leg and thigh)."""
+    return bool(np.isfinite(pd.to_numeric(values, errors="coerce")).any())
+
+
 def _injury_rows_html(rows: pd.DataFrame) -> str:
+    paper_cols = _has_paper(rows["paper_injury_moment_Nm"])
     body = []
     for _, r in rows.iterrows():
         ours, paper = float(r["injury_moment_Nm"]), float(r["paper_injury_moment_Nm"])
@@ -388,9 +404,8 @@ def _injury_rows_html(rows: pd.DataFrame) -> str:
                 _f(r["time_ms"], ".2f"),
                 _f(r["deflection_mm"], ".1f"),
                 _e(r["status"]),
-                _f(paper, ".0f"),
-                _f(ratio, ".2f"),
             ]
+            + ([_f(paper, ".0f"), _f(ratio, ".2f")] if paper_cols else [])
         )
     header = [
         "configuration",
@@ -402,9 +417,7 @@ def _injury_rows_html(rows: pd.DataFrame) -> str:
         "time (ms)",
         "deflection (mm)",
         "status",
-        "paper (Nm)",
-        "pedopt / paper",
-    ]
+    ] + (["paper (Nm)", "pedopt / paper"] if paper_cols else [])
     return _table(header, body, text_cols=2)
 
 
@@ -421,6 +434,8 @@ def _injury(run: RunData) -> str:
     order = {c.name: i for i, c in enumerate(plotting.anatomical(run.study.corridors.values()))}
     rows = rows.sort_values("configuration", key=lambda s: s.map(order)).reset_index(drop=True)
     curves = ", ".join(sorted(set(rows["risk_curve"])))
+    paper = _has_paper(rows["paper_injury_moment_Nm"])
+    paper_note = f"Paper: {PAPER_SOURCE}. " if paper else ""
     out = [
         f"<p>Criterion: {_e(CRITERION)}. Ram travel up to {_f(rows['travel_mm'].max(), '.1f')} "
         f"mm. Risk curves: {_e(curves)}. Values {_e(note)}.</p>",
@@ -431,9 +446,9 @@ def _injury(run: RunData) -> str:
                     rows, banner=plotting.provenance_banner(run.study.corridors.values())
                 )
             ),
-            "injury moments against the paper",
+            "injury moments against the paper" if paper else "injury moments",
         ),
-        f'<p class="note">Paper: {_e(PAPER_SOURCE)}. A row whose status is not "reached" never '
+        f'<p class="note">{_e(paper_note)}A row whose status is not "reached" never '
         "reached the 50%-risk segment moment within the ram travel; its moments are left "
         "empty, not zero.</p>",
     ]
@@ -595,14 +610,15 @@ def _uncertainty(run: RunData) -> str:
 
 
 def _validation(run: RunData) -> str:
-    from pedopt.validate import SCHREIBER_SOURCE, VALIDATION_CSV, VALIDATION_PNG
+    from pedopt.validate import VALIDATION_CSV, VALIDATION_PNG
 
     path = run.dir / VALIDATION_CSV
+    target = run.study.ratio_text(run.settings.objectives)
     if not path.is_file():
         return (
             '<p class="missing">Not validated yet: <code>pedopt validate '
             f"{_e(run.dir)}</code> bends the selected design at test speed and at 0.01 m/s "
-            "and compares the ratio with Schreiber et al.'s 1.69.</p>"
+            f"and compares the ratio with the {_e(target)}.</p>"
         )
     frame = pd.read_csv(path)
     chosen = frame[frame["selected"]] if frame["selected"].any() else frame.head(0)
@@ -634,8 +650,7 @@ def _validation(run: RunData) -> str:
         [
             f"<p>The selected design bent at the test speed and at "
             f"{_f(frame['quasi_static_speed_m_s'].iloc[0], 'g')} m/s; the stiffness is the "
-            "slope over the first half of the bone phase. Target: "
-            f"{_e(SCHREIBER_SOURCE)}.</p>",
+            f"slope over the first half of the bone phase. Ratio: {_e(target)}.</p>",
             _table(header, rows),
             f'<p class="note">{others} other design(s) are in validation.csv.</p>'
             if others
@@ -673,7 +688,9 @@ def build_report(run: RunData) -> str:
         _corridors(run),
         "<h2>Fits of the selected design</h2>",
         f"<p>Selected design: eval {_e(sel['eval'])} by rule {_e(sel['rule'])} "
-        f"(f1 = {_f(sel['f1'])}, f2 = {_f(sel['f2'])}).</p>",
+        f"(f1 = {_f(sel['f1'])}, "
+        + ("f2 off" if run.settings.objectives.f2 == "none" else f"f2 = {_f(sel['f2'])}")
+        + ").</p>",
         _img_file(run.dir / "fits.png", "fits over the corridor bands"),
         _fit_metrics(sel),
         "<h2>Pareto front</h2>",

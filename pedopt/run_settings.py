@@ -76,6 +76,10 @@ class OptimiseSettings:
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (TOML/JSON ready)."""
         d = asdict(self)
+        # f2 came later: "ratio" (what every earlier run did) is left out, so a run made
+        # before it, whose config.toml lacks it, still resumes under the same settings
+        if d["objectives"]["f2"] == "ratio":
+            del d["objectives"]["f2"]
         d["termination"]["hv_reference"] = list(self.termination.hv_reference)
         d["selection"]["weights"] = list(self.selection.weights)
         return d
@@ -105,9 +109,9 @@ def _scalar(key: str, value: Any, where: str) -> int | float:
 
 
 # Keys added after runs were first written: a config.toml without them reads as the
-# behaviour it was run with (f1 = NRMS; the rating grid was never used). Every other key
-# must be stated.
-_ADDED_LATER: dict[str, tuple[str, ...]] = {"objectives": ("f1", "rating_points")}
+# behaviour it was run with (f1 = NRMS; the rating grid was never used; f2 = the ratio).
+# Every other key must be stated.
+_ADDED_LATER: dict[str, tuple[str, ...]] = {"objectives": ("f1", "rating_points", "f2")}
 
 
 def _typed(value: Any, kind: Any, where: str) -> Any:

@@ -5,12 +5,17 @@ configurations, each a rig file with an optional loading position and a
 corridor. ``leg`` and ``thigh`` name the shipped studies in ``configs/studies/``.
 Configurations whose corridor is absent from the corridor folder are left out,
 so a folder holding any non-empty subset of a study's corridors can be fitted.
+
+A study also owns what belongs to its test series rather than to the optimiser: the f2
+target (``[objectives]``), extra bounds (``[bounds]``, restraint stiffness in Nm/rad), the
+skin's bottoming-out point (``[skin]``) and each configuration's failure-moment scatter
+for ``pedopt uncertainty`` (``[failure_scatter.NAME]``).
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,9 +24,10 @@ import numpy as np
 from pedopt.config import config_dir, load_toml
 from pedopt.corridors import Corridor, default_corridor_dir, load_corridor
 from pedopt.errors import UserError
-from pedopt.fields import ModelFileError, check_fields
+from pedopt.fields import ModelFileError, check_fields, choice, number
 from pedopt.model.segment import SegmentModel, load_segment
 from pedopt.model.space import ParameterSpace
+from pedopt.objectives import F2_CHOICES, SCHREIBER_RATIO, SCHREIBER_SOURCE, ObjectiveSettings
 from pedopt.sim.rig import Rig, RigSpec, build_rig, load_rig_spec
 from pedopt.sim.types import SimOptions
 from pedopt.vocab import LOCATIONS, SEGMENTS
@@ -32,6 +38,25 @@ if TYPE_CHECKING:
 DEFAULT_TRAVEL_MARGIN_M = 0.002
 SPEED_TOLERANCE = 0.02
 """A corridor's stated test speed and its rig's speed may differ by this fraction."""
+
+
+@dataclass(frozen=True)
+class StudyObjectives:
+    """The study's own f2: a target ratio with its source, or f2 off (``None``: the profile's)."""
+
+    target_ratio: float | None = None
+    target_source: str = ""
+    f2: str | None = None
+
+
+@dataclass(frozen=True)
+class FailureScatter:
+    """A configuration's failure-moment scatter (Nm), the spread of its 50%-risk target."""
+
+    sd_Nm: float
+    mean_Nm: float
+    n: int
+    source: str
 
 
 @dataclass
@@ -47,10 +72,52 @@ class Study:
     travel_margin_m: float = DEFAULT_TRAVEL_MARGIN_M
     source_path: Path | None = None
     skipped: list[str] = field(default_factory=list)
+    objectives: StudyObjectives = field(default_factory=StudyObjectives)
+    failure_scatter: dict[str, FailureScatter] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def configurations(self) -> list[str]:
         return list(self.corridors)
+
+    def objective_settings(self, base: ObjectiveSettings) -> ObjectiveSettings:
+        """The optimiser profile's objectives with the study's own target and f2 in place."""
+        o = self.objectives
+        changes: dict[str, Any] = {}
+        if o.target_ratio is not None:
+            changes["target_ratio"] = o.target_ratio
+        if o.f2 is not None:
+            changes["f2"] = o.f2
+        return replace(base, **changes) if changes else base
+
+    def ratio_source(self, settings: ObjectiveSettings) -> str:
+        """Where the f2 target ``settings.target_ratio`` comes from, in words.
+
+        Schreiber et al.'s figure is a whole-leg one: it is named only for a leg or thigh
+        study whose target is 1.69 and that states none of its own.
+        """
+        if self.objectives.target_ratio is not None:
+            return self.objectives.target_source
+        if self.segment in SEGMENTS and settings.target_ratio == SCHREIBER_RATIO:
+            return SCHREIBER_SOURCE
+        return (
+            "the optimiser profile's target_ratio; the study states no [objectives] "
+            "target_ratio and target_source of its own"
+        )
+
+    def ratio_label(self, settings: ObjectiveSettings) -> str:
+        """A short name of the target for tables and plot legends."""
+        source = self.ratio_source(settings)
+        if source == SCHREIBER_SOURCE:
+            return "Schreiber"
+        return "study target" if self.objectives.target_ratio is not None else "profile target"
+
+    def ratio_text(self, settings: ObjectiveSettings) -> str:
+        """One phrase for reports: the target and its source, or that f2 is off."""
+        target = f"target {settings.target_ratio:g} ({self.ratio_source(settings)})"
+        if settings.f2 == "none":
+            return f'f2 off (single-objective search, f2 = "none"); {target}, not optimised'
+        return target
 
     def describe(self) -> str:
         """One line: which configurations this study fits, and with what (the CLI prints it).
@@ -63,7 +130,10 @@ class Study:
             f"fitting {len(self.corridors)} of {total} {self.segment} configurations from "
             f"{self.corridor_dir}: {fitted}"
         )
-        return line + (f"; not in the folder: {', '.join(self.skipped)}" if self.skipped else "")
+        parts = [line, *self.notes]
+        if self.skipped:
+            parts.append(f"not in the folder: {', '.join(self.skipped)}")
+        return "; ".join(parts)
 
     def sim_options(self, name: str, **changes: Any) -> SimOptions:
         """Options for one configuration: run to its corridor's end plus a margin."""
@@ -98,7 +168,9 @@ def bottoming_out_m(corridors: dict[str, Corridor]) -> float:
         listing = ", ".join(f"{n} {c.bottoming_out_mm:g} mm" for n, c in corridors.items())
         raise UserError(
             f"corridors of one segment must share the bottoming-out deflection within 1 mm "
-            f"(one skin characteristic per segment); got {listing}"
+            f"(one skin characteristic per segment); got {listing}; expected them to agree, "
+            "or the study to choose: [skin] bottoming_out_mm = ... or "
+            'bottoming_out_from = "CONFIGURATION"'
         )
     return float(values.mean())
 
@@ -111,7 +183,166 @@ def study_path(segment_or_path: str | os.PathLike) -> Path:
     return Path(segment_or_path)
 
 
-STUDY_OPTIONAL = ["rig", "description", "optimiser", "profile"]
+STUDY_OPTIONAL = [
+    "rig",
+    "description",
+    "optimiser",
+    "profile",
+    "objectives",
+    "bounds",
+    "skin",
+    "failure_scatter",
+]
+FAILURE_KEYS = ["sd_Nm", "mean_Nm", "n", "source"]
+
+
+def _text(value: Any, path: Path, where: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ModelFileError(path, where, f"{value!r}; expected a non-empty text in quotes")
+    return value.strip()
+
+
+def _objectives(raw: dict[str, Any], path: Path) -> StudyObjectives:
+    """``[objectives]``: ``target_ratio`` with its ``target_source``, and/or ``f2``."""
+    if "objectives" not in raw:
+        return StudyObjectives()
+    table = check_fields(
+        raw["objectives"], path, "objectives", [], ["target_ratio", "target_source", "f2"]
+    )
+    f2 = choice(table["f2"], F2_CHOICES, path, "objectives.f2") if "f2" in table else None
+    if "target_ratio" not in table:
+        if "target_source" in table:
+            raise ModelFileError(
+                path, "objectives.target_source", "given without target_ratio; expected both"
+            )
+        return StudyObjectives(f2=f2)
+    ratio = number(table["target_ratio"], path, "objectives.target_ratio", positive=True)
+    if "target_source" not in table:
+        raise ModelFileError(
+            path,
+            "objectives",
+            "target_ratio needs target_source: where the dynamic/static ratio comes from "
+            '(a citation, or "assumption: ...")',
+        )
+    return StudyObjectives(
+        ratio, _text(table["target_source"], path, "objectives.target_source"), f2
+    )
+
+
+def _failure_scatter(
+    raw: dict[str, Any], path: Path, corridors: dict[str, Corridor], names: list[str]
+) -> dict[str, FailureScatter]:
+    """``[failure_scatter.NAME]``: numbers with their source, or ``from = "corridor"``.
+
+    ``from = "corridor"`` reads the ``[build.failure]`` table that ``corridors build
+    --cut-at-failure`` writes into the corridor's sidecar (its specimens' failure points).
+    Configurations not fitted (no corridor in the folder) are passed over.
+    """
+    tables = raw.get("failure_scatter", {})
+    if not isinstance(tables, dict):
+        raise ModelFileError(path, "failure_scatter", "expected [failure_scatter.NAME] tables")
+    out: dict[str, FailureScatter] = {}
+    for name, table in tables.items():
+        where = f"failure_scatter.{name}"
+        if name not in names:
+            raise ModelFileError(
+                path, where, f"{name!r} is not a configuration of the study ({', '.join(names)})"
+            )
+        if isinstance(table, dict) and "from" in table:
+            check_fields(table, path, where, ["from"])
+            choice(table["from"], ("corridor",), path, f"{where}.from")
+            if name in corridors:
+                out[name] = _scatter_from_corridor(corridors[name], path, where)
+            continue
+        check_fields(table, path, where, FAILURE_KEYS)
+        n = table["n"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+            raise ModelFileError(path, f"{where}.n", f"{n!r}; expected an integer >= 2")
+        if name in corridors:
+            out[name] = FailureScatter(
+                number(table["sd_Nm"], path, f"{where}.sd_Nm", positive=True),
+                number(table["mean_Nm"], path, f"{where}.mean_Nm", positive=True),
+                n,
+                _text(table["source"], path, f"{where}.source"),
+            )
+    return out
+
+
+def _scatter_from_corridor(corridor: Corridor, path: Path, where: str) -> FailureScatter:
+    failure = corridor.build.get("failure") if isinstance(corridor.build, dict) else None
+    keys = ("method", "moment_method", "n", "moment_mean_Nm", "moment_sd_Nm")
+    if not isinstance(failure, dict) or any(k not in failure for k in keys):
+        raise ModelFileError(
+            path,
+            f"{where}.from",
+            f"the corridor sidecar {Path(corridor.source_path).with_suffix('.toml')} has no "
+            f"[build.failure] table with {', '.join(keys)}; expected a corridor built with "
+            "--cut-at-failure, or sd_Nm, mean_Nm, n and source here",
+        )
+    sidecar = Path(corridor.source_path).with_suffix(".toml")
+    n, sd, mean = failure["n"], failure["moment_sd_Nm"], failure["moment_mean_Nm"]
+    ok_n = isinstance(n, int) and not isinstance(n, bool) and n >= 2
+    ok_values = all(
+        isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) and v > 0
+        for v in (sd, mean)
+    )
+    if not (ok_n and ok_values):
+        raise ModelFileError(
+            path,
+            f"{where}.from",
+            f"{sidecar} [build.failure]: n = {n!r}, moment_mean_Nm = {mean!r}, moment_sd_Nm = "
+            f"{sd!r}; expected n >= 2 specimens and a mean and SD > 0",
+        )
+    return FailureScatter(
+        float(sd),
+        float(mean),
+        int(n),
+        f"the failure points of {sidecar} [build.failure] ({failure['method']}; moment "
+        f"{failure['moment_method']}; n = {n}, SD with ddof = 1)",
+    )
+
+
+def _skin_point(
+    raw: dict[str, Any], path: Path, model: SegmentModel, corridors: dict[str, Corridor]
+) -> tuple[float | None, str]:
+    """The skin's fixed second point (m) and a note saying which value is used and why.
+
+    ``[skin] bottoming_out_mm`` sets it, ``bottoming_out_from = "CONFIG"`` takes one
+    configuration's corridor value; otherwise the corridors' mean (within 1 mm).
+    """
+    if model.skin is None:
+        if "skin" in raw:
+            raise ModelFileError(
+                path, "skin", f"the model {model.source_path} has no skin; expected no [skin]"
+            )
+        return None, ""
+    if "skin" not in raw:
+        value = bottoming_out_m(corridors)
+        names = ", ".join(corridors)
+        return value, (
+            f"skin's second point at {value * 1e3:g} mm penetration: the mean bottoming-out "
+            f"deflection of the corridors ({names})"
+        )
+    table = check_fields(raw["skin"], path, "skin", [], ["bottoming_out_mm", "bottoming_out_from"])
+    if len(table) != 1:
+        raise ModelFileError(
+            path, "skin", "expected exactly one of bottoming_out_mm or bottoming_out_from"
+        )
+    if "bottoming_out_mm" in table:
+        mm = number(table["bottoming_out_mm"], path, "skin.bottoming_out_mm", positive=True)
+        return mm * 1e-3, f"skin's second point at {mm:g} mm penetration: the study's [skin]"
+    name = table["bottoming_out_from"]
+    if name not in corridors:
+        raise ModelFileError(
+            path,
+            "skin.bottoming_out_from",
+            f"{name!r}; expected one of the fitted configurations ({', '.join(corridors)})",
+        )
+    mm = corridors[name].bottoming_out_mm
+    return mm * 1e-3, (
+        f"skin's second point at {mm:g} mm penetration: the bottoming-out deflection of "
+        f"{name}'s corridor (the study's [skin] bottoming_out_from)"
+    )
 
 
 def study_optimiser(segment_or_path: str | os.PathLike) -> tuple[Path | None, str | None]:
@@ -234,7 +465,11 @@ def load_study(
             f"none of the study's configurations ({', '.join(skipped)}) has a corridor in "
             f"{directory}; expected <configuration>.csv and .toml there"
         )
-    space = ParameterSpace(model, bottoming_out_m(corridors) if model.skin is not None else None)
+    objectives = _objectives(raw, path)
+    names = [str(item.get("name")) for item in items]
+    scatter = _failure_scatter(raw, path, corridors, names)
+    skin_m, skin_note = _skin_point(raw, path, model, corridors)
+    space = ParameterSpace(model, skin_m)
     rigs = {
         name: build_rig(model, spec, configuration=name, location=location)
         for name, (spec, location) in specs.items()
@@ -249,4 +484,7 @@ def load_study(
         travel_margin_m,
         source_path=path,
         skipped=skipped,
+        objectives=objectives,
+        failure_scatter=scatter,
+        notes=[skin_note] if skin_note else [],
     )

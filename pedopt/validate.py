@@ -1,12 +1,14 @@
-"""Dynamic against quasi-static bending of calibrated designs: the 1.69 ratio, checked.
+"""Dynamic against quasi-static bending of calibrated designs: f2's target ratio, checked.
 
-f2 pushes each restraint's dynamic (elastic + damping) torque towards 1.69 times its
-static (elastic) one, after Schreiber et al.'s ratio of dynamic to quasi-static
-whole-leg bending strength (literature-facts.md; that it holds for stiffness too is an
-assumption). Nothing in the calibration simulates the quasi-static test, so this module
-does: each design is bent at the rig's test speed and at a quasi-static one (default
-0.01 m/s), and the peak segment moment and the bending stiffness are compared. The
-quasi-static curve is not filtered: at 0.01 m/s the specimen does not ring.
+f2 pushes each restraint's dynamic (elastic + damping) torque towards the target times its
+static (elastic) one: for the shipped leg and thigh 1.69, after Schreiber et al.'s ratio of
+dynamic to quasi-static whole-leg bending strength (literature-facts.md; that it holds for
+stiffness too is an assumption); a study may state its own target, or turn f2 off (the
+ratio is then reported against the target, not optimised). Nothing in the calibration
+simulates the quasi-static test, so this module does: each design is bent at the rig's
+test speed and at a quasi-static one (default 0.01 m/s), and the peak segment moment and
+the bending stiffness are compared. The quasi-static curve is not filtered: at 0.01 m/s
+the specimen does not ring.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import pandas as pd
 
 from pedopt.errors import UserError
 from pedopt.io import atomic_write_csv
+from pedopt.objectives import SCHREIBER_RATIO as SCHREIBER_RATIO  # re-exported
+from pedopt.objectives import SCHREIBER_SOURCE as SCHREIBER_SOURCE
 from pedopt.objectives import measured_moment
 from pedopt.rundir import RunData
 from pedopt.sim.rig import Rig
@@ -30,12 +34,6 @@ from pedopt.sim.types import OK, SimulationResult
 VALIDATION_CSV = "validation.csv"
 VALIDATION_PNG = "validation.png"
 QUASI_STATIC_SPEED_M_S = 0.01
-SCHREIBER_RATIO = 1.69
-SCHREIBER_SOURCE = (
-    "Schreiber, Crandall, Hurwitz, Nusholtz 1998, Int J Crashworthiness 3(3):295-308: "
-    "dynamic whole-leg breaking strength 69 % above quasi-static (literature-facts.md); "
-    "applying it to stiffness is an assumption"
-)
 STIFFNESS_WINDOW = 0.5
 """The bending stiffness is the least-squares slope of moment against deflection over the
 first half of the bone phase: from the corridor's bottoming-out deflection (0 for a bone
@@ -185,18 +183,20 @@ def write_validation(run: RunData, result: Validation) -> None:
         result.curves,
         list(run.study.corridors.values()),
         banner=plotting.provenance_banner(run.study.corridors.values()),
+        target_label=run.study.ratio_label(run.settings.objectives),
     )
     plotting.save(fig, run.dir / VALIDATION_PNG)
 
 
-def summary_lines(frame: pd.DataFrame) -> list[str]:
-    """One line per configuration of the selected design (or of the first design)."""
+def summary_lines(frame: pd.DataFrame, label: str = "target") -> list[str]:
+    """One line per configuration of the selected design (or of the first design);
+    ``label`` names the target ratio (:meth:`pedopt.study.Study.ratio_label`)."""
     chosen = frame[frame["selected"]] if frame["selected"].any() else frame
     first = chosen.groupby("configuration", sort=False).head(1)
     return [
         f"{r.configuration}: peak {r.peak_dynamic_Nm:.0f} Nm at {r.dynamic_speed_m_s:g} m/s, "
         f"{r.peak_quasi_static_Nm:.0f} Nm at {r.quasi_static_speed_m_s:g} m/s (ratio "
         f"{r.peak_ratio:.2f}); stiffness ratio {r.stiffness_ratio:.2f}; "
-        f"Schreiber {r.target_ratio:g}"
+        f"{label} {r.target_ratio:g}"
         for r in first.itertuples()
     ]

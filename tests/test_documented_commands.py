@@ -212,9 +212,12 @@ def check_femur_injury(p: dict[str, Path], r: Result) -> None:
     assert rows["configuration"].tolist() == ["femur_pivot_pad"]
 
 
-def check_validated(name: str) -> Callable[[dict[str, Path], Result], None]:
+def check_validated(name: str, schreiber: bool) -> Callable[[dict[str, Path], Result], None]:
+    """Schreiber et al.'s whole-leg ratio is named for a leg run only, never for a femur."""
+
     def check(p: dict[str, Path], r: Result) -> None:
-        assert f"{name}: peak" in r.out and "Schreiber" in r.out
+        assert f"{name}: peak" in r.out and "target" in r.out
+        assert ("Schreiber" in r.out) is schreiber, r.out
 
     return check
 
@@ -482,9 +485,10 @@ CASES: dict[str, Case] = {
         check_femur_run,
     ),
     "injury --study": Case("injury {femur_run} --study {femur_study}", check_femur_injury),
-    "validate": Case("validate {femur_run}", check_validated("femur_pivot_pad")),
+    "validate": Case("validate {femur_run}", check_validated("femur_pivot_pad", schreiber=False)),
     "validate every option": Case(
-        "validate {quick} --design all --speed 0.02", check_validated("leg_mid_span")
+        "validate {quick} --design all --speed 0.02",
+        check_validated("leg_mid_span", schreiber=True),
     ),
     "corridors build": Case(
         "corridors build --specimens {tmp}/specimens --configuration leg_mid_span "

@@ -228,6 +228,7 @@ def _run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     print(f"pedopt: {run_.study.describe()}", file=sys.stderr)
+    print(f"pedopt: f2 {run_.study.ratio_text(run_.settings.objectives)}", file=sys.stderr)
     try:
         if args.resume is not None:
             print(f"pedopt: {run_.resume_point()}", file=sys.stderr)
@@ -264,7 +265,8 @@ def _run(args: argparse.Namespace) -> int:
 
 def _summary(run_: Run, result: RunResult) -> None:
     sel = result.selected
-    print(f"selected design (eval {sel['eval']}): f1 = {sel['f1']:.4f}, f2 = {sel['f2']:.4f}")
+    f2 = "off" if run_.settings.objectives.f2 == "none" else f"{sel['f2']:.4f}"
+    print(f"selected design (eval {sel['eval']}): f1 = {sel['f1']:.4f}, f2 = {f2}")
     for name, m in sel["per_configuration"].items():
         print(
             f"  {name}: normalised RMS {m['nrms'] * 100:.2f} %, inside band "

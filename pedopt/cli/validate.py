@@ -1,4 +1,4 @@
-"""``pedopt validate``: a run's designs at test speed and quasi-statically, against 1.69."""
+"""``pedopt validate``: a run's designs at test speed and quasi-statically, against f2's target."""
 
 from __future__ import annotations
 
@@ -33,7 +33,6 @@ def run(args: argparse.Namespace) -> int:
     from pedopt.report import refresh_report
     from pedopt.rundir import open_run
     from pedopt.validate import (
-        SCHREIBER_SOURCE,
         VALIDATION_CSV,
         VALIDATION_PNG,
         summary_lines,
@@ -54,9 +53,10 @@ def run(args: argparse.Namespace) -> int:
 
     result = validate(run_, args.design, speed_m_s=args.speed, progress=progress)
     write_validation(run_, result)
-    for line in summary_lines(result.frame):
+    objectives = run_.settings.objectives
+    for line in summary_lines(result.frame, run_.study.ratio_label(objectives)):
         print(line)
-    print(f"target: {SCHREIBER_SOURCE}")
+    print(f"target: {run_.study.ratio_text(objectives)}")
     print(f"wrote {run_.dir / VALIDATION_CSV} and {run_.dir / VALIDATION_PNG}")
     refreshed = refresh_report(run_.dir, corridor_dir=args.corridors, study_file=args.study)
     if refreshed:

@@ -20,6 +20,7 @@ import time
 import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -649,6 +650,10 @@ def start_run(
         study_name, corridor_dir=corridor_dir, travel_margin_m=settings.travel_margin_mm * 1e-3
     )
     segment = study.segment
+    # the study's own f2 target (or f2 off) replaces the profile's; config.toml records it
+    objectives = study.objective_settings(settings.objectives)
+    if objectives != settings.objectives:
+        settings = replace(settings, objectives=objectives)
     config = resolved_config(study, settings)
 
     def make_run(run_dir: Path) -> Run:

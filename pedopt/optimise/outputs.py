@@ -134,6 +134,7 @@ def write_figures(
         rule=run.settings.selection.rule,
         title=segment,
         banner=banner,
+        f2_off=run.settings.objectives.f2 == "none",
         **(
             {"f1_label": "f1: mean (1 - ISO/TS 18571 rating) (dimensionless)"}
             if run.settings.objectives.f1 == "iso18571"
@@ -171,7 +172,9 @@ METRIC_DOCS: dict[str, tuple[str, str]] = {
 """Per-configuration columns ``<configuration>_<metric>``: unit and meaning."""
 
 
-def column_dictionary(columns: list[str], space: Any, configurations: list[str]) -> pd.DataFrame:
+def column_dictionary(
+    columns: list[str], space: Any, configurations: list[str], *, f2_off: bool = False
+) -> pd.DataFrame:
     """Unit and meaning of every column of ``evaluations.csv`` / ``pareto.csv``."""
     fixed = {
         "eval": ("-", "evaluation number, in the order designs were evaluated (DOE first)"),
@@ -179,6 +182,8 @@ def column_dictionary(columns: list[str], space: Any, configurations: list[str])
         "f2": ("dimensionless", "objective 2: mean |dynamic/static ratio - target|"),
         RATING_MEAN: ("score 0-1", "mean ISO/TS 18571 rating over configurations"),
     }
+    if f2_off:
+        fixed["f2"] = ("dimensionless", 'objective 2 off (f2 = "none"): 0 for every design')
     rows = []
     for col in columns:
         if col in fixed:
@@ -225,7 +230,12 @@ def write_outputs(run: Run) -> RunResult:
     atomic_write_csv(run.dir / PARETO, front)
     atomic_write_csv(
         run.dir / COLUMNS_FILE,
-        column_dictionary(list(front.columns), space, run.study.configurations),
+        column_dictionary(
+            list(front.columns),
+            space,
+            run.study.configurations,
+            f2_off=run.settings.objectives.f2 == "none",
+        ),
     )
     chosen = select(
         front[["f1", "f2"]].to_numpy(), run.settings.selection.rule, run.settings.selection.weights
@@ -250,6 +260,11 @@ def write_outputs(run: Run) -> RunResult:
         "eval": int(row["eval"]),
         "f1": float(row["f1"]),
         "f2": float(row["f2"]),
+        "f2_target": {
+            "mode": run.settings.objectives.f2,
+            "target_ratio": run.settings.objectives.target_ratio,
+            "source": run.study.ratio_source(run.settings.objectives),
+        },
         "per_configuration": per_config,
         RATING_MEAN: _json_float(row[RATING_MEAN]),
         "iso18571_grade": rating.grade(float(row[RATING_MEAN])),
