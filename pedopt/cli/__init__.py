@@ -33,7 +33,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("optimise", "calibrate a segment (Kriging DOE + NSGA-II)"),
     ("injury", "restraint moments at 50% fracture risk of a run's design(s)"),
     ("uncertainty", "spread, Sobol' indices and identifiability of a run's injury moments"),
-    ("validate", "a run's design(s) at test speed and quasi-statically, against the 1.69 ratio"),
+    ("validate", "a run's design(s) at test speed and quasi-statically, against f2's target ratio"),
     ("export", "export a design's characteristics (JSON or MADYMO XML)"),
     ("impact", "strike the calibrated leg and thigh with a vehicle front (planar, lateral)"),
     ("report", "write a self-contained HTML report of a run"),

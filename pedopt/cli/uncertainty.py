@@ -59,8 +59,9 @@ def register(p: argparse.ArgumentParser) -> None:
         "--risk-spread",
         choices=["sd", "se"],
         default=None,
-        help="uncertainty of the 50%%-risk target: the failure-moment SD of Kerrigan et al. "
-        "2003 (default) or its standard error SD/sqrt(8); an assumption either way",
+        help="uncertainty of the 50%%-risk target: the failure-moment SD (default) or its "
+        "standard error SD/sqrt(n); the study's [failure_scatter] when it declares one, else "
+        "Kerrigan et al. 2003 for the leg and thigh (n = 8); an assumption either way",
     )
     p.add_argument(
         "--sobol-method",

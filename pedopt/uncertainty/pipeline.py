@@ -64,10 +64,10 @@ from pedopt.uncertainty.explore import walk
 from pedopt.uncertainty.moments import InjuryMoments
 from pedopt.uncertainty.settings import (
     CORRIDOR_SCATTER_SOURCE,
-    RISK_TARGET_SOURCE,
     UncertaintySettings,
-    check_segment,
-    risk_target_sd,
+    failure_scatter,
+    risk_target_source,
+    scatter_sd,
     settings_from_dict,
     uncertainty_settings,
 )
@@ -188,6 +188,8 @@ class Analysis:
         sel = run.require_selected()
         self.selected_eval = int(sel["eval"])
         self.x_selected = run.designs("selected")[1][0]
+        self.scatter = failure_scatter(run.study)
+        self.risk_source = risk_target_source(self.scatter)
         self.evaluator = Evaluator(
             run.study,
             run.settings.objectives,
@@ -285,7 +287,8 @@ class Analysis:
         rows = []
         for name in self.configurations:
             median = self.injury.nominal[name]
-            sd = risk_target_sd(self.run.segment, median, self.settings.risk_spread)
+            s = self.scatter[name]
+            sd = scatter_sd(s.sd_Nm, s.mean_Nm, s.n, median, self.settings.risk_spread)
             for pi, target in zip(p, median + sd * norm.ppf(p), strict=True):
                 rows.append(
                     {
@@ -378,7 +381,7 @@ class Analysis:
         }
         M = self.injury.moments(X, per)
         targets["injury_Nm"] = np.concatenate([M[:, j] for j in range(len(self.configurations))])
-        targets["assumption"] = f"risk_spread = {self.settings.risk_spread}: {RISK_TARGET_SOURCE}"
+        targets["assumption"] = f"risk_spread = {self.settings.risk_spread}: {self.risk_source}"
         atomic_write_csv(self.folder / files.RISK_TARGET, targets)
 
     def _sobol_outputs(self, X: np.ndarray) -> np.ndarray:
@@ -686,7 +689,7 @@ class Analysis:
             },
             "combined_sources": list(files.COMBINED_SOURCES),
             "risk_curves": self.injury.curve_source,
-            "risk_target_assumption": RISK_TARGET_SOURCE,
+            "risk_target_assumption": self.risk_source,
             "corridor_scatter_assumption": CORRIDOR_SCATTER_SOURCE,
             "provenance": {n: c.provenance for n, c in self.run.study.corridors.items()},
         }
@@ -763,7 +766,7 @@ def run_uncertainty(  # noqa: PLR0913 - one keyword per option of `pedopt uncert
     stage's checkpoint is written.
     """
     run = open_run(run_dir, corridor_dir=corridor_dir)
-    check_segment(run.segment)
+    failure_scatter(run.study)  # refused before any work when nothing states it
     run.require_selected()
     if settings is None:
         settings = uncertainty_settings(profile, run.settings.seed)

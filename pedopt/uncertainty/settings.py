@@ -3,7 +3,10 @@
 None of the budgets come from the literature; each is a choice sized for this 2-core machine
 (``quick``: a quick run analysed within two minutes; ``default``: ``make uncertainty-leg``,
 five default calibrations included, within twenty minutes). The one physical input, the
-uncertainty of the 50%-risk targets, is an assumption stated in :data:`RISK_TARGET_SOURCE`.
+uncertainty of the 50%-risk targets, is each configuration's failure-moment scatter: what
+its study declares (``[failure_scatter.NAME]``, numbers with their source or the
+corridor's failure points), else for the leg and thigh the assumption stated in
+:data:`RISK_TARGET_SOURCE`; any other segment without a declaration is refused.
 """
 
 from __future__ import annotations
@@ -11,9 +14,12 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pedopt.errors import UserError
+
+if TYPE_CHECKING:
+    from pedopt.study import FailureScatter, Study
 
 SCATTER_MODES = ("edges", "sampled", "none")
 RISK_SPREADS = ("sd", "se")
@@ -25,6 +31,9 @@ FAILURE_MOMENT_SCATTER: dict[str, tuple[float, float, int]] = {
 }
 """Segment -> (SD, mean, n) of the dynamic LM failure bending moment in Nm, Kerrigan,
 Bhalla, Madeley, Funk, Bose, Crandall 2003, SAE 2003-01-0895 (literature-facts.md)."""
+
+KERRIGAN_SCATTER_SOURCE = "Kerrigan et al. 2003, SAE 2003-01-0895 (literature-facts.md)"
+"""The source of :data:`FAILURE_MOMENT_SCATTER`, as a declared scatter names its own."""
 
 RISK_TARGET_SOURCE = (
     "assumption: neither the corridor sidecars nor the risk curves state an uncertainty of "
@@ -208,15 +217,70 @@ def risk_target_sd(segment: str, median_Nm: float, spread: str) -> float:
     """SD (Nm) of a 50%-risk target of ``median_Nm`` under the stated assumption."""
     check_segment(segment)
     sd, mean, n = FAILURE_MOMENT_SCATTER[segment]
-    cv = sd / mean
+    return scatter_sd(sd, mean, n, median_Nm, spread)
+
+
+def scatter_sd(sd_Nm: float, mean_Nm: float, n: int, median_Nm: float, spread: str) -> float:
+    """SD (Nm) of a 50%-risk target of ``median_Nm``: the failure moments' coefficient of
+    variation times the median ('sd'), or that over sqrt(n) ('se', the mean of n)."""
+    cv = sd_Nm / mean_Nm
     return median_Nm * cv / (math.sqrt(n) if spread == "se" else 1.0)
+
+
+def failure_scatter(study: Study) -> dict[str, FailureScatter]:
+    """Each fitted configuration's failure-moment scatter, or one line naming the study key.
+
+    A configuration the study declares (``[failure_scatter.NAME]``) uses that; otherwise a
+    leg or thigh configuration uses :data:`FAILURE_MOMENT_SCATTER` (the run's numbers are
+    unchanged by this module); any other is refused before any work.
+    """
+    from pedopt.study import FailureScatter
+
+    out: dict[str, FailureScatter] = {}
+    missing = []
+    for name in study.configurations:
+        if name in study.failure_scatter:
+            out[name] = study.failure_scatter[name]
+        elif study.segment in FAILURE_MOMENT_SCATTER:
+            sd, mean, n = FAILURE_MOMENT_SCATTER[study.segment]
+            out[name] = FailureScatter(sd, mean, n, KERRIGAN_SCATTER_SOURCE)
+        else:
+            missing.append(name)
+    if missing:
+        raise UserError(
+            f"{study.source_path}: no failure-moment scatter (the spread of the 50%-risk "
+            f"target) for {', '.join(missing)}; expected [failure_scatter.{missing[0]}] with "
+            'sd_Nm, mean_Nm, n and source, or from = "corridor", in the study file'
+        )
+    return out
+
+
+def risk_target_source(scatter: dict[str, FailureScatter]) -> str:
+    """The risk target's assumption in words: :data:`RISK_TARGET_SOURCE` when every
+    configuration uses the Kerrigan et al. 2003 figures, else each declared scatter."""
+    if all(s.source == KERRIGAN_SCATTER_SOURCE for s in scatter.values()):
+        return RISK_TARGET_SOURCE
+    listed = "; ".join(
+        f"{name}: SD {s.sd_Nm:g} of {s.mean_Nm:g} Nm, n = {s.n} ({s.source})"
+        for name, s in scatter.items()
+    )
+    return (
+        "each configuration's 50%-risk target is taken as normal around its risk curve's "
+        "median with the coefficient of variation of its failure moments as the study "
+        f"declares them ({listed}): 'sd' uses that SD itself, 'se' the standard error "
+        "SD / sqrt(n) of a mean of n specimens"
+    )
 
 
 __all__ = [
     "CORRIDOR_SCATTER_SOURCE",
     "check_segment",
+    "failure_scatter",
     "FAILURE_MOMENT_SCATTER",
+    "KERRIGAN_SCATTER_SOURCE",
     "PROFILES",
+    "risk_target_source",
+    "scatter_sd",
     "RISK_TARGET_SOURCE",
     "UncertaintySettings",
     "check_settings",
