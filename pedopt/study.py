@@ -96,7 +96,7 @@ class Study:
         Schreiber et al.'s figure is a whole-leg one: it is named only for a leg or thigh
         study whose target is 1.69 and that states none of its own.
         """
-        if self.objectives.target_ratio is not None:
+        if self.objectives.target_ratio == settings.target_ratio:
             return self.objectives.target_source
         if self.segment in SEGMENTS and settings.target_ratio == SCHREIBER_RATIO:
             return SCHREIBER_SOURCE
@@ -110,7 +110,8 @@ class Study:
         source = self.ratio_source(settings)
         if source == SCHREIBER_SOURCE:
             return "Schreiber"
-        return "study target" if self.objectives.target_ratio is not None else "profile target"
+        stated = self.objectives.target_ratio == settings.target_ratio
+        return "study target" if stated else "profile target"
 
     def ratio_text(self, settings: ObjectiveSettings) -> str:
         """One phrase for reports: the target and its source, or that f2 is off."""
@@ -302,6 +303,26 @@ def _scatter_from_corridor(corridor: Corridor, path: Path, where: str) -> Failur
     )
 
 
+STIFFNESS_KEY = "restraint_stiffness_Nm_per_rad"
+
+
+def _stiffness(raw: dict[str, Any], path: Path, model: SegmentModel) -> dict[str, Any]:
+    """``[bounds] restraint_stiffness_Nm_per_rad``: restraint -> its stiffness range(s).
+
+    ``[lo, hi]`` applies to every segment of every restraint; a list of ``[lo, hi]`` pairs
+    gives one per free segment; a table ``{j1 = [lo, hi], ...}`` gives them per restraint
+    (the others keep the model's moment-increment bounds). Nm/rad: how bone stiffness is
+    reported. The pad is not a decision variable (docs/rigs-and-studies.md).
+    """
+    if "bounds" not in raw:
+        return {}
+    table = check_fields(raw["bounds"], path, "bounds", [], [STIFFNESS_KEY])
+    if STIFFNESS_KEY not in table:
+        return {}
+    value = table[STIFFNESS_KEY]
+    return value if isinstance(value, dict) else dict.fromkeys(model.restraint_names, value)
+
+
 def _skin_point(
     raw: dict[str, Any], path: Path, model: SegmentModel, corridors: dict[str, Corridor]
 ) -> tuple[float | None, str]:
@@ -469,7 +490,12 @@ def load_study(
     names = [str(item.get("name")) for item in items]
     scatter = _failure_scatter(raw, path, corridors, names)
     skin_m, skin_note = _skin_point(raw, path, model, corridors)
-    space = ParameterSpace(model, skin_m)
+    space = ParameterSpace(
+        model,
+        skin_m,
+        _stiffness(raw, path, model),
+        stiffness_where=f"{path}: bounds.{STIFFNESS_KEY}",
+    )
     rigs = {
         name: build_rig(model, spec, configuration=name, location=location)
         for name, (spec, location) in specs.items()

@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     from pedopt.rundir import open_run
     from pedopt.uncertainty import files
     from pedopt.uncertainty.pipeline import Progress, load_settings_of, run_uncertainty
-    from pedopt.uncertainty.settings import check_settings, uncertainty_settings
+    from pedopt.uncertainty.settings import check_settings, failure_scatter, uncertainty_settings
     from pedopt.uncertainty.spread import interval_text
 
     overrides = {
@@ -143,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         "sobol_n_base": args.sobol_n_base,
     }
     run_ = open_run(args.run_dir, corridor_dir=args.corridors)
+    failure_scatter(run_.study)  # a study that states no risk-target spread: one line, now
     folder = Path(args.run_dir) / files.FOLDER
     if args.resume and (folder / files.CONFIG).is_file():
         # a resumed analysis keeps its settings; options given again must agree (checked)

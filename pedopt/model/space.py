@@ -8,6 +8,12 @@ directly; its bounds lie below the fixed second (bottoming-out) point. The
 variable count follows from the model file: per restraint ``2 (K - 1) + 1``, plus
 two skin variables when the model has skin, plus one when its contact damping is
 a variable (leg 29, thigh 23 for the shipped files).
+
+A restraint whose bounds are given as stiffness (Nm/rad, a study's ``[bounds]
+restraint_stiffness_Nm_per_rad``) has ``{r}_stiffness_k`` in place of ``{r}_moment_k``:
+the slope of segment k, whose moment increment is that stiffness times the angle
+increment. Both stay positive inside the box, so the characteristic stays monotone, and
+the box is refused unless its stiffest, longest corner stays below the fixed last point.
 """
 
 from __future__ import annotations
@@ -85,7 +91,15 @@ def _pairs(value: Any, n: int, where: str) -> np.ndarray:
 class ParameterSpace:
     """The named, bounded decision variables of one segment model."""
 
-    def __init__(self, model: SegmentModel, bottoming_out_m: float | None) -> None:
+    def __init__(
+        self,
+        model: SegmentModel,
+        bottoming_out_m: float | None,
+        stiffness_Nm_per_rad: dict[str, Any] | None = None,
+        stiffness_where: str = "bounds.restraint_stiffness_Nm_per_rad",
+    ) -> None:
+        """``stiffness_Nm_per_rad`` maps restraints to their stiffness bounds (Nm/rad): one
+        [low, high] or K - 1 pairs; ``stiffness_where`` names them in errors."""
         self.model = model
         self.segment = model.segment
         self.restraints = model.restraint_names
@@ -115,6 +129,10 @@ class ParameterSpace:
                 f"point {last_moment:g} Nm"
             )
         damping_b = _numbers(b["damping_Nms"], (2,), f"{where}.damping_Nms", "[low, high]")
+        stiffness = self._stiffness_bounds(
+            stiffness_Nm_per_rad or {}, angle_b, last_moment, stiffness_where
+        )
+        self.stiffness_restraints = np.array([r in stiffness for r in self.restraints], bool)
         names: list[str] = []
         lower: list[float] = []
         upper: list[float] = []
@@ -123,10 +141,11 @@ class ParameterSpace:
                 names.append(f"{r}_angle_{k + 1}")
                 lower.append(angle_b[k, 0])
                 upper.append(angle_b[k, 1])
+            kind, second = ("stiffness", stiffness[r]) if r in stiffness else ("moment", moment_b)
             for k in range(self.n_free):
-                names.append(f"{r}_moment_{k + 1}")
-                lower.append(moment_b[k, 0])
-                upper.append(moment_b[k, 1])
+                names.append(f"{r}_{kind}_{k + 1}")
+                lower.append(second[k, 0])
+                upper.append(second[k, 1])
             names.append(f"{r}_damping")
             lower.append(float(damping_b[0]))
             upper.append(float(damping_b[1]))
@@ -174,12 +193,45 @@ class ParameterSpace:
                 f"{self.upper[i]:g}]; expected 0 <= lower < upper"
             )
 
+    def _stiffness_bounds(
+        self, given: dict[str, Any], angle_b: np.ndarray, last_moment: float, field: str
+    ) -> dict[str, np.ndarray]:
+        """Checked stiffness bounds (K - 1, 2) per restraint, Nm/rad."""
+        out: dict[str, np.ndarray] = {}
+        for r, value in given.items():
+            where = f"{field} ({r})"
+            if r not in self.restraints:
+                raise UserError(
+                    f"{where}: {r!r} is not a restraint of {self.model.source_path}; expected "
+                    f"one of {', '.join(self.restraints)}"
+                )
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                arr = np.empty(0)
+            if arr.shape == (2,):
+                arr = np.tile(arr, (self.n_free, 1))  # one range for every segment
+            arr = _pairs(arr, self.n_free, where)
+            if np.any(arr[:, 0] <= 0) or np.any(arr[:, 0] >= arr[:, 1]):
+                raise UserError(f"{where}: expected 0 < low < high Nm/rad, got {value!r}")
+            reach = float((arr[:, 1] * angle_b[:, 1]).sum())
+            if reach >= last_moment:
+                raise UserError(
+                    f"{where}: the stiffest, longest corner reaches {reach:.4g} Nm (upper "
+                    f"stiffness x upper angle increment, summed), at or above the fixed last "
+                    f"point {last_moment:g} Nm; expected lower upper bounds"
+                )
+            out[r] = arr
+        return out
+
     @property
     def n_var(self) -> int:
         return len(self.names)
 
     def units(self, name: str) -> str:
         """Unit of a variable, for tables and plots."""
+        if "_stiffness_" in name:
+            return "Nm/rad"
         if "_angle_" in name:
             return "rad"
         if "_moment_" in name:
@@ -224,7 +276,11 @@ class ParameterSpace:
         angle = np.empty((n, J, self.n_points))
         moment = np.empty((n, J, self.n_points))
         angle[:, :, :-1] = np.cumsum(block[:, :, : self.n_free], axis=2)
-        moment[:, :, :-1] = np.cumsum(block[:, :, self.n_free : 2 * self.n_free], axis=2)
+        second = block[:, :, self.n_free : 2 * self.n_free]
+        if self.stiffness_restraints.any():  # stiffness x angle increment = moment increment
+            stiff = self.stiffness_restraints[None, :, None]
+            second = np.where(stiff, second * block[:, :, : self.n_free], second)
+        moment[:, :, :-1] = np.cumsum(second, axis=2)
         angle[:, :, -1] = last_angle
         moment[:, :, -1] = last_moment
         skin = self.model.skin
@@ -250,6 +306,8 @@ class ParameterSpace:
         n = chars.n_designs
         inc_a = np.diff(chars.restraint_angle[:, :, :-1], axis=2, prepend=0.0)
         inc_m = np.diff(chars.restraint_moment[:, :, :-1], axis=2, prepend=0.0)
+        if self.stiffness_restraints.any():
+            inc_m = np.where(self.stiffness_restraints[None, :, None], inc_m / inc_a, inc_m)
         block = np.concatenate([inc_a, inc_m, chars.damping[:, :, None]], axis=2)
         cols = [block.reshape(n, -1)]
         if self.has_skin:

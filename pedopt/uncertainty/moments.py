@@ -16,7 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from pedopt.injury import DEFAULT_TRAVEL_FACTOR, RiskCurve, injury_options, load_risk_curves
+from pedopt.injury import (
+    DEFAULT_TRAVEL_FACTOR,
+    RiskCurve,
+    criterion_restraint,
+    injury_options,
+    load_risk_curves,
+)
 from pedopt.model.space import ParameterSpace
 from pedopt.optimise.evaluate import chunk_bounds
 from pedopt.parallel import (
@@ -30,7 +36,6 @@ from pedopt.rundir import RunData
 from pedopt.sim.rig import Rig
 from pedopt.sim.simulate import simulate
 from pedopt.sim.types import STOPPED, SimOptions
-from pedopt.vocab import RESTRAINT_AT_LOCATION
 
 
 def injury_chunk(
@@ -79,8 +84,11 @@ class InjuryMoments:
         self.curves, self.curve_source = load_risk_curves(run.study.corridors)
         self.options = injury_options(run, self.curves, travel_factor=travel_factor)
         self.nominal = {n: float(o.stop_moment) for n, o in self.options.items()}
+        # the restraint pedopt injury judges (the paper's rule, else the nearest the ram)
         self.restraint = {
-            name: run.study.space.restraints.index(RESTRAINT_AT_LOCATION[c.location])
+            name: run.study.space.restraints.index(
+                criterion_restraint(run.study.rigs[name], c.location)
+            )
             for name, c in run.study.corridors.items()
         }
         self._overhead_s: float | None = None

@@ -80,7 +80,6 @@ from pedopt.uncertainty.sobol import (
     summary,
 )
 from pedopt.uncertainty.spread import Variables, identifiability, spread_rows, spread_table
-from pedopt.vocab import RESTRAINT_AT_LOCATION
 
 STAGES = (
     "near_optimal",
@@ -639,9 +638,8 @@ class Analysis:
             c: float(selected[f"{c}_injury_Nm"].iloc[0]) if len(selected) else math.nan
             for c in self.configurations
         }
-        restraint = {
-            n: RESTRAINT_AT_LOCATION[c.location] for n, c in self.run.study.corridors.items()
-        }
+        names = self.run.study.space.restraints
+        restraint = {n: names[k] for n, k in self.injury.restraint.items()}
         return spread_table(rows, selected=sel, restraint=restraint, paper=PAPER_INJURY_MOMENTS_NM)
 
     def sobol_table(self) -> pd.DataFrame:
