@@ -124,6 +124,11 @@ def test_femur_outputs_name_the_study_target_and_no_leg_source(target_run, capsy
     out = capsys.readouterr().out
     assert "study target 1.5" in out
     assert "assumption: femoral shafts, a test figure" in out
+    assert cli.main(["injury", run]) == 0
+    injury = capsys.readouterr()
+    assert "femur_pivot_pad" in injury.out
+    assert "Kerrigan" not in injury.out + injury.err
+    assert "Ivarsson" not in injury.out + injury.err
     assert cli.main(["report", run]) == 0
     capsys.readouterr()
     report = (target_run["run"] / "report.html").read_text()

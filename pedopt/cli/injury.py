@@ -62,9 +62,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"risk curves: {result.curve_source}")
     for name, curve in result.curves.items():
         print(f"  {name}: {curve.describe()}")
-    print(f"paper: {PAPER_SOURCE}")
+    # the paper's values exist for its own configurations only (leg and thigh)
+    paper = bool(result.frame["paper_injury_moment_Nm"].notna().any())
+    if paper:
+        print(f"paper: {PAPER_SOURCE}")
     odd = [c for c in run.study.corridors.values() if c.provenance != "digitized"]
-    if odd:
+    if odd and paper:
         print(
             "WARNING: corridors "
             + ", ".join(f"{c.name} ({c.provenance})" for c in odd)
