@@ -262,6 +262,9 @@ def test_f2_none_is_a_single_objective_search_with_the_same_driver(single_run):
 
 def test_f2_none_is_said_in_the_cli_and_the_report(single_run, capsys):
     run = str(single_run["run"])
+    assert cli.main(["validate", run]) == 0
+    out = capsys.readouterr().out
+    assert "f2 off" in out and "not optimised" in out and "Schreiber" not in out
     assert cli.main(["report", run]) == 0
     capsys.readouterr()
     report = (single_run["run"] / "report.html").read_text()

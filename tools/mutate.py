@@ -351,6 +351,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_objectives_known.py",),
         "f2's restraint ratio inverted (elastic over dynamic torque)",
     ),
+    Mutation(
+        "stiffness_not_times_angle",
+        "pedopt/model/space.py",
+        "second = np.where(stiff, second * block[:, :, : self.n_free], second)",
+        "second = np.where(stiff, second, second)",
+        ("tests/test_study_objectives.py",),
+        "a restraint stiffness variable decoded as a moment increment (not x the angle)",
+    ),
+    Mutation(
+        "schreiber_named_for_every_segment",
+        "pedopt/study.py",
+        "if self.segment in SEGMENTS and settings.target_ratio == SCHREIBER_RATIO:",
+        "if settings.target_ratio == SCHREIBER_RATIO:",
+        ("tests/test_study_objectives.py",),
+        "Schreiber et al.'s whole-leg ratio credited to a femur study's profile target",
+    ),
 )
 
 
