@@ -304,6 +304,7 @@ def _scatter_from_corridor(corridor: Corridor, path: Path, where: str) -> Failur
 
 
 STIFFNESS_KEY = "restraint_stiffness_Nm_per_rad"
+PAD_KEY = "pad_stress_scale"
 
 
 def _stiffness(raw: dict[str, Any], path: Path, model: SegmentModel) -> dict[str, Any]:
@@ -312,15 +313,58 @@ def _stiffness(raw: dict[str, Any], path: Path, model: SegmentModel) -> dict[str
     ``[lo, hi]`` applies to every segment of every restraint; a list of ``[lo, hi]`` pairs
     gives one per free segment; a table ``{j1 = [lo, hi], ...}`` gives them per restraint
     (the others keep the model's moment-increment bounds). Nm/rad: how bone stiffness is
-    reported. The pad is not a decision variable (docs/rigs-and-studies.md).
+    reported.
     """
     if "bounds" not in raw:
         return {}
-    table = check_fields(raw["bounds"], path, "bounds", [], [STIFFNESS_KEY])
+    table = check_fields(raw["bounds"], path, "bounds", [], [STIFFNESS_KEY, PAD_KEY])
     if STIFFNESS_KEY not in table:
         return {}
     value = table[STIFFNESS_KEY]
     return value if isinstance(value, dict) else dict.fromkeys(model.restraint_names, value)
+
+
+def _pad(
+    raw: dict[str, Any], path: Path, model: SegmentModel, specs: dict[str, tuple[RigSpec, str]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``[bounds] pad_stress_scale = [lo, hi]``: the rig's pad as a variable (no skin trick).
+
+    The factor scales the pad's stress table; its penetrations stay the rig's. One pad for
+    every configuration, so their rigs must carry the same pad table.
+    """
+    bounds_table = raw.get("bounds")
+    value = bounds_table.get(PAD_KEY) if isinstance(bounds_table, dict) else None
+    if value is None:
+        return None
+    where = f"bounds.{PAD_KEY}"
+    if model.skin is not None:
+        raise ModelFileError(
+            path, where, f"the model {model.source_path} has skin; a pad variable needs none"
+        )
+    try:
+        bounds = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        bounds = np.empty(0)
+    if bounds.shape != (2,) or not np.all(np.isfinite(bounds)) or not 0 < bounds[0] < bounds[1]:
+        raise ModelFileError(path, where, f"{value!r}; expected [low, high] with 0 < low < high")
+    pads = {n: s.pad for n, (s, _) in specs.items()}
+    first = next(iter(pads.values()))
+    for name, pad in pads.items():
+        same = pad is not None and all(
+            np.array_equal(pad[k], first[k]) for k in ("penetration_m", "stress_Pa")
+        )
+        if not same:
+            raise ModelFileError(
+                path,
+                where,
+                f"configuration {name}'s rig has no pad or another pad table; expected one pad "
+                "table shared by every configuration",
+            )
+    return (
+        np.asarray(first["penetration_m"], float),
+        np.asarray(first["stress_Pa"], float),
+        bounds,
+    )
 
 
 def _skin_point(
@@ -490,16 +534,27 @@ def load_study(
     names = [str(item.get("name")) for item in items]
     scatter = _failure_scatter(raw, path, corridors, names)
     skin_m, skin_note = _skin_point(raw, path, model, corridors)
+    pad = _pad(raw, path, model, specs)
     space = ParameterSpace(
         model,
         skin_m,
         _stiffness(raw, path, model),
         stiffness_where=f"{path}: bounds.{STIFFNESS_KEY}",
+        pad=pad,
     )
     rigs = {
         name: build_rig(model, spec, configuration=name, location=location)
         for name, (spec, location) in specs.items()
     }
+    notes = [skin_note] if skin_note else []
+    if pad is not None:
+        # the simulator takes a pad-less rig's contact tables from each design's characteristics
+        empty = np.empty(0)
+        rigs = {n: replace(r, pad_xs=empty, pad_ys=empty) for n, r in rigs.items()}
+        notes.append(
+            f"the pad is a variable: pad_stress_scale in [{pad[2][0]:g}, {pad[2][1]:g}] times "
+            "the rig's pad stress table"
+        )
     return Study(
         model.segment,
         model,
@@ -512,5 +567,5 @@ def load_study(
         skipped=skipped,
         objectives=objectives,
         failure_scatter=scatter,
-        notes=[skin_note] if skin_note else [],
+        notes=notes,
     )

@@ -79,6 +79,7 @@ STUDY_TARGET = (
     'target_source = "assumption: femoral shafts, a test figure"\n'
     "[bounds]\n"
     "restraint_stiffness_Nm_per_rad = [2000.0, 12000.0]\n"
+    "pad_stress_scale = [0.5, 2.0]\n"
 )
 
 
@@ -114,6 +115,14 @@ def test_a_study_states_its_own_target_and_the_run_records_it(target_run):
     assert config["settings"]["objectives"]["target_ratio"] == 1.5
     # the example's profile says 1.69: the study's own figure replaced it
     assert load_settings("quick", EXAMPLE / "optimise.toml").objectives.target_ratio == 1.69
+    import json
+
+    manifest = json.loads((target_run["run"] / "manifest.json").read_text())
+    assert manifest["f2"].startswith("target 1.5 (assumption: femoral shafts")
+    # no skin, so no bottoming-out point to choose; the pad variable is noted
+    assert manifest["study_notes"] == [
+        "the pad is a variable: pad_stress_scale in [0.5, 2] times the rig's pad stress table"
+    ]
     selected = load_toml(target_run["run"] / "config.toml")["settings"]["objectives"]
     assert "f2" not in selected  # the default mode is not written (older runs lack it)
 
@@ -150,6 +159,37 @@ def test_stiffness_bounds_are_the_variables_of_the_run(target_run):
     assert ((k >= 2000.0) & (k <= 12000.0)).all()
     columns = pd.read_csv(target_run["run"] / "columns.csv").set_index("column")
     assert columns.loc["j1_stiffness_1", "unit"] == "Nm/rad"
+    scale = front["pad_stress_scale"].to_numpy()
+    assert ((scale >= 0.5) & (scale <= 2.0)).all()
+    assert "the pad is a variable: pad_stress_scale in [0.5, 2]" in target_run["err"]
+    import json
+
+    chosen = json.loads((target_run["run"] / "selected.json").read_text())
+    pad = chosen["characteristics"]["pad"]
+    rig_stress = [0.0, 6.0e4, 4.0e5, 3.0e6, 2.5e7]  # the example rig's [pad] stress_Pa
+    np.testing.assert_allclose(
+        pad["stress_Pa"], np.array(rig_stress) * chosen["variables"]["pad_stress_scale"]
+    )
+
+
+def test_a_pad_variable_at_1_is_the_rigs_own_pad_to_the_bit(tmp_path):
+    from pedopt.sim.simulate import simulate
+
+    fixed = load_study(_femur(tmp_path / "a"), corridor_dir=tmp_path / "a" / "corridors")
+    free = load_study(
+        _femur(tmp_path / "b", "[bounds]\npad_stress_scale = [0.5, 2.0]\n"),
+        corridor_dir=tmp_path / "b" / "corridors",
+    )
+    assert free.space.names == [*fixed.space.names, "pad_stress_scale"]
+    x = fixed.space.midpoint()
+    X = np.hstack([np.vstack([x, x]), [[1.0], [2.0]]])
+    name = "femur_pivot_pad"
+    options = fixed.sim_options(name, dt=1e-5, output_interval=1e-4)
+    ref = simulate(fixed.rigs[name], fixed.space.decode(x), options)
+    res = simulate(free.rigs[name], free.space.decode(X), options)
+    assert np.array_equal(res.measured_force[0], ref.measured_force[0])  # scale 1: the rig's
+    assert not np.allclose(res.measured_force[1], ref.measured_force[0])  # a stiffer pad
+    np.testing.assert_allclose(free.space.encode(free.space.decode(X)), X, rtol=1e-12)
 
 
 def test_the_leg_studies_keep_schreibers_target_to_the_bit():
@@ -190,6 +230,7 @@ def test_a_profile_target_on_a_femur_is_not_called_schreibers(tmp_path):
         ),
         ('[bounds]\nrestraint_stiffness_Nm_per_rad = "stiff"\n', "pairs of numbers"),
         ("[skin]\nbottoming_out_mm = 5.0\n", "has no skin; expected no [skin]"),
+        ("[bounds]\npad_stress_scale = [2.0, 1.0]\n", "expected [low, high] with 0 < low < high"),
         (
             "[failure_scatter.femur_pivot_pad]\nsd_Nm = 40.0\nmean_Nm = 450.0\nn = 8\n",
             "missing field(s) source",

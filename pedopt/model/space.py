@@ -14,6 +14,12 @@ restraint_stiffness_Nm_per_rad``) has ``{r}_stiffness_k`` in place of ``{r}_mome
 the slope of segment k, whose moment increment is that stiffness times the angle
 increment. Both stay positive inside the box, so the characteristic stays monotone, and
 the box is refused unless its stiffest, longest corner stays below the fixed last point.
+
+A model without skin may make its rig's pad a variable (a study's ``[bounds]
+pad_stress_scale``): ``pad_stress_scale`` multiplies the pad's stress table, whose
+penetrations stay the rig's, so every value inside the box is a monotone pad. The decoded
+pad takes the contact slot of the characteristics (``contact = "pad"``); no skin trick
+ties it to a corridor.
 """
 
 from __future__ import annotations
@@ -44,6 +50,7 @@ class Characteristics:
     skin_penetration: np.ndarray  # (N, 3) m, or (N, 0)
     skin_stress: np.ndarray  # (N, 3) Pa, or (N, 0)
     skin_damping: np.ndarray  # (N,) Pa s/m
+    contact: str = "skin"  # what the contact tables are: the model's skin or a rig's pad
 
     @property
     def n_designs(self) -> int:
@@ -59,7 +66,12 @@ class Characteristics:
                 "damping_Nms": float(self.damping[i, k]),
                 "mirrored": "odd: M(-phi) = -M(phi)",
             }
-        if self.skin_penetration.shape[1]:
+        if self.skin_penetration.shape[1] and self.contact == "pad":
+            out["pad"] = {
+                "penetration_m": [0.0, *self.skin_penetration[i].tolist()],
+                "stress_Pa": [0.0, *self.skin_stress[i].tolist()],
+            }
+        elif self.skin_penetration.shape[1]:
             out["skin"] = {
                 "penetration_m": [0.0, *self.skin_penetration[i].tolist()],
                 "stress_Pa": [0.0, *self.skin_stress[i].tolist()],
@@ -70,7 +82,8 @@ class Characteristics:
     def take(self, index: Sequence[int] | np.ndarray) -> Characteristics:
         """The characteristics of a subset of designs."""
         idx = np.asarray(index)
-        return Characteristics(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+        arrays = [f for f in self.__dataclass_fields__ if f != "contact"]
+        return Characteristics(*(getattr(self, f)[idx] for f in arrays), contact=self.contact)
 
 
 def _numbers(value: Any, shape: tuple[int, ...], where: str, expected: str) -> np.ndarray:
@@ -97,9 +110,12 @@ class ParameterSpace:
         bottoming_out_m: float | None,
         stiffness_Nm_per_rad: dict[str, Any] | None = None,
         stiffness_where: str = "bounds.restraint_stiffness_Nm_per_rad",
+        pad: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """``stiffness_Nm_per_rad`` maps restraints to their stiffness bounds (Nm/rad): one
-        [low, high] or K - 1 pairs; ``stiffness_where`` names them in errors."""
+        [low, high] or K - 1 pairs; ``stiffness_where`` names them in errors. ``pad``
+        (penetration m (P,), stress Pa (P,), [low, high] of the scale) makes the rig's pad
+        a variable, for a model without skin."""
         self.model = model
         self.segment = model.segment
         self.restraints = model.restraint_names
@@ -182,6 +198,7 @@ class ParameterSpace:
                 names.append("skin_damping")
                 lower.append(float(damp_b[0]))
                 upper.append(float(damp_b[1]))
+        self.pad = self._pad_variable(pad, names, lower, upper)
         self.names: list[str] = names
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
@@ -192,6 +209,22 @@ class ParameterSpace:
                 f"{where}: bounds of {names[i]} are [{self.lower[i]:g}, "
                 f"{self.upper[i]:g}]; expected 0 <= lower < upper"
             )
+
+    def _pad_variable(
+        self, pad: Any, names: list[str], lower: list[float], upper: list[float]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Append ``pad_stress_scale`` when the pad is a variable (never beside skin)."""
+        if pad is None:
+            return None
+        if self.has_skin:
+            raise UserError(
+                f"{self.model.source_path}: the model has skin; a pad variable is for a model "
+                "without skin"
+            )
+        names.append("pad_stress_scale")
+        lower.append(float(pad[2][0]))
+        upper.append(float(pad[2][1]))
+        return pad
 
     def _stiffness_bounds(
         self, given: dict[str, Any], angle_b: np.ndarray, last_moment: float, field: str
@@ -232,6 +265,8 @@ class ParameterSpace:
         """Unit of a variable, for tables and plots."""
         if "_stiffness_" in name:
             return "Nm/rad"
+        if name == "pad_stress_scale":
+            return "-"
         if "_angle_" in name:
             return "rad"
         if "_moment_" in name:
@@ -284,6 +319,12 @@ class ParameterSpace:
         angle[:, :, -1] = last_angle
         moment[:, :, -1] = last_moment
         skin = self.model.skin
+        if self.pad is not None:  # the rig's pad, its stress table scaled per design
+            pen = np.repeat(self.pad[0][None, :], n, axis=0)
+            stress = X[:, -1:] * self.pad[1][None, :]
+            return Characteristics(
+                angle, moment, block[:, :, -1].copy(), pen, stress, np.zeros(n), contact="pad"
+            )
         if skin is None:
             pen = stress = np.empty((n, 0))
             skin_damping = np.zeros(n)
@@ -310,6 +351,8 @@ class ParameterSpace:
             inc_m = np.where(self.stiffness_restraints[None, :, None], inc_m / inc_a, inc_m)
         block = np.concatenate([inc_a, inc_m, chars.damping[:, :, None]], axis=2)
         cols = [block.reshape(n, -1)]
+        if self.pad is not None:
+            cols.append(chars.skin_stress[:, -1:] / self.pad[1][-1])
         if self.has_skin:
             cols += [chars.skin_penetration[:, :1], chars.skin_stress[:, :1]]
             if self.skin_damping_variable:
@@ -350,6 +393,8 @@ class ParameterSpace:
         damping = np.asarray([t[f"{r}_damping_Nms"] for r in self.restraints], float)
         last = self.model.restraint_last_point
         J = self.n_restraints
+        if self.pad is not None:
+            return self.midpoint()  # the paper's Table 4 has no pad
         if self.has_skin:
             pen = np.asarray([[t["skin_point_1"][0], self.bottoming_out_m, 0.0]])
             stress = np.asarray([[t["skin_point_1"][1], 0.0, 0.0]])

@@ -750,6 +750,9 @@ def _write_manifest(run: Run, t_start: float) -> None:
         "doe_stop_reason": run.doe_state.stop_reason if run.doe_state is not None else None,
         "timings_s": run.timings | {"this_session_s": time.perf_counter() - t_start},
         "corridor_provenance": {n: c.provenance for n, c in run.study.corridors.items()},
+        # which bottoming-out point the skin used, and why (empty without skin)
+        "study_notes": run.study.notes,
+        "f2": run.study.ratio_text(run.settings.objectives),
     }
     atomic_write_json(run.dir / MANIFEST, manifest)
 
