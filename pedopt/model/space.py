@@ -50,7 +50,14 @@ class Characteristics:
     skin_penetration: np.ndarray  # (N, 3) m, or (N, 0)
     skin_stress: np.ndarray  # (N, 3) Pa, or (N, 0)
     skin_damping: np.ndarray  # (N,) Pa s/m
-    contact: str = "skin"  # what the contact tables are: the model's skin or a rig's pad
+    # what the contact tables are: the model's skin, or a rig's pad (:meth:`as_pad`); not a
+    # field, so code that walks the array fields meets arrays only
+    contact = "skin"
+
+    def as_pad(self) -> Characteristics:
+        """These characteristics, their contact tables labelled as a rig's pad."""
+        object.__setattr__(self, "contact", "pad")
+        return self
 
     @property
     def n_designs(self) -> int:
@@ -82,8 +89,8 @@ class Characteristics:
     def take(self, index: Sequence[int] | np.ndarray) -> Characteristics:
         """The characteristics of a subset of designs."""
         idx = np.asarray(index)
-        arrays = [f for f in self.__dataclass_fields__ if f != "contact"]
-        return Characteristics(*(getattr(self, f)[idx] for f in arrays), contact=self.contact)
+        out = Characteristics(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+        return out.as_pad() if self.contact == "pad" else out
 
 
 def _numbers(value: Any, shape: tuple[int, ...], where: str, expected: str) -> np.ndarray:
@@ -322,9 +329,8 @@ class ParameterSpace:
         if self.pad is not None:  # the rig's pad, its stress table scaled per design
             pen = np.repeat(self.pad[0][None, :], n, axis=0)
             stress = X[:, -1:] * self.pad[1][None, :]
-            return Characteristics(
-                angle, moment, block[:, :, -1].copy(), pen, stress, np.zeros(n), contact="pad"
-            )
+            pad = Characteristics(angle, moment, block[:, :, -1].copy(), pen, stress, np.zeros(n))
+            return pad.as_pad()
         if skin is None:
             pen = stress = np.empty((n, 0))
             skin_damping = np.zeros(n)
