@@ -356,7 +356,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         "pedopt/model/space.py",
         "second = np.where(stiff, second * block[:, :, : self.n_free], second)",
         "second = np.where(stiff, second, second)",
-        ("tests/test_study_objectives.py",),
+        (
+            "tests/test_study_objectives.py::"
+            "test_stiffness_bounds_round_trip_and_every_sampled_design_is_valid",
+        ),
         "a restraint stiffness variable decoded as a moment increment (not x the angle)",
     ),
     Mutation(
@@ -364,7 +367,9 @@ MUTATIONS: tuple[Mutation, ...] = (
         "pedopt/study.py",
         "if self.segment in SEGMENTS and settings.target_ratio == SCHREIBER_RATIO:",
         "if settings.target_ratio == SCHREIBER_RATIO:",
-        ("tests/test_study_objectives.py",),
+        (
+            "tests/test_study_objectives.py::test_a_profile_target_on_a_femur_is_not_called_schreibers",
+        ),
         "Schreiber et al.'s whole-leg ratio credited to a femur study's profile target",
     ),
 )
