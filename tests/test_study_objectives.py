@@ -504,3 +504,37 @@ def test_uncertainty_refuses_an_own_segment_run_without_a_scatter_then_runs_with
     finally:
         sidecar.write_text(original)
         study.write_text(text)
+
+
+def test_from_corridor_reads_what_corridors_build_cut_at_failure_writes(tmp_path, capsys):
+    """The contract with ``corridors build --cut-at-failure``: its sidecar, not a hand-made
+    one, feeds a study's ``from = "corridor"``."""
+    import tomllib
+
+    from raw_channels import raw_channel, write_folder
+
+    rng = np.random.default_rng(5)
+    channels = {
+        f"S{i + 1}": raw_channel(rng, 3.0, 150.0, float(rng.uniform(3500.0, 4500.0)))
+        for i in range(4)
+    }
+    raw = write_folder(tmp_path / "raw", channels)
+    study = _femur(tmp_path / "study", '[failure_scatter.femur_pivot_pad]\nfrom = "corridor"\n')
+    out = tmp_path / "built"
+    argv = ["corridors", "build", "--specimens", str(raw), "--configuration", "femur_pivot_pad"]
+    argv += ["--segment", "femur", "--location", "mid_span", "--ram-position", "0.5"]
+    argv += ["--quantity", "force", "--no-scaling", "--out-dir", str(out), "--synthetic"]
+    argv += ["--citation", "synthetic raw channels made by the test (not data)"]
+    argv += ["--bottoming-out-mm", "0", "--ram-speed-m-s", "1.0", "--contact-threshold", "100"]
+    argv += ["--cut-at-failure", "drop:30", "--moment-arm-mm", "67.5"]  # 270 mm span / 4
+    assert cli.main(argv) == 0
+    capsys.readouterr()
+    failure = tomllib.loads((out / "femur_pivot_pad.toml").read_text())["build"]["failure"]
+    from pedopt.uncertainty.settings import failure_scatter
+
+    scatter = failure_scatter(load_study(study, corridor_dir=out))["femur_pivot_pad"]
+    assert scatter.n == failure["n"] == 4
+    assert scatter.sd_Nm == failure["moment_sd_Nm"]
+    assert scatter.mean_Nm == failure["moment_mean_Nm"]
+    moments = np.array([p["moment_Nm"] for p in failure["points"]])
+    assert scatter.sd_Nm == pytest.approx(moments.std(ddof=1))
