@@ -435,6 +435,27 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_rig_motion_file.py",),
         "a motion table written in seconds read as milliseconds without a word",
     ),
+    Mutation(
+        "stiffness_not_times_angle",
+        "pedopt/model/space.py",
+        "second = np.where(stiff, second * block[:, :, : self.n_free], second)",
+        "second = np.where(stiff, second, second)",
+        (
+            "tests/test_study_objectives.py::"
+            "test_stiffness_bounds_round_trip_and_every_sampled_design_is_valid",
+        ),
+        "a restraint stiffness variable decoded as a moment increment (not x the angle)",
+    ),
+    Mutation(
+        "schreiber_named_for_every_segment",
+        "pedopt/study.py",
+        "if self.segment in SEGMENTS and settings.target_ratio == SCHREIBER_RATIO:",
+        "if settings.target_ratio == SCHREIBER_RATIO:",
+        (
+            "tests/test_study_objectives.py::test_a_profile_target_on_a_femur_is_not_called_schreibers",
+        ),
+        "Schreiber et al.'s whole-leg ratio credited to a femur study's profile target",
+    ),
 )
 
 

@@ -59,8 +59,9 @@ def register(p: argparse.ArgumentParser) -> None:
         "--risk-spread",
         choices=["sd", "se"],
         default=None,
-        help="uncertainty of the 50%%-risk target: the failure-moment SD of Kerrigan et al. "
-        "2003 (default) or its standard error SD/sqrt(8); an assumption either way",
+        help="uncertainty of the 50%%-risk target: the failure-moment SD (default) or its "
+        "standard error SD/sqrt(n); the study's [failure_scatter] when it declares one, else "
+        "Kerrigan et al. 2003 for the leg and thigh (n = 8); an assumption either way",
     )
     p.add_argument(
         "--sobol-method",
@@ -129,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     from pedopt.rundir import open_run
     from pedopt.uncertainty import files
     from pedopt.uncertainty.pipeline import Progress, load_settings_of, run_uncertainty
-    from pedopt.uncertainty.settings import check_settings, uncertainty_settings
+    from pedopt.uncertainty.settings import check_settings, failure_scatter, uncertainty_settings
     from pedopt.uncertainty.spread import interval_text
 
     overrides = {
@@ -142,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         "sobol_n_base": args.sobol_n_base,
     }
     run_ = open_run(args.run_dir, corridor_dir=args.corridors)
+    failure_scatter(run_.study)  # a study that states no risk-target spread: one line, now
     folder = Path(args.run_dir) / files.FOLDER
     if args.resume and (folder / files.CONFIG).is_file():
         # a resumed analysis keeps its settings; options given again must agree (checked)

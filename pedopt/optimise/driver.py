@@ -20,6 +20,7 @@ import time
 import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -653,6 +654,10 @@ def start_run(
         study_name, corridor_dir=corridor_dir, travel_margin_m=settings.travel_margin_mm * 1e-3
     )
     segment = study.segment
+    # the study's own f2 target (or f2 off) replaces the profile's; config.toml records it
+    objectives = study.objective_settings(settings.objectives)
+    if objectives != settings.objectives:
+        settings = replace(settings, objectives=objectives)
     config = resolved_config(study, settings)
 
     def make_run(run_dir: Path) -> Run:
@@ -749,6 +754,9 @@ def _write_manifest(run: Run, t_start: float) -> None:
         "doe_stop_reason": run.doe_state.stop_reason if run.doe_state is not None else None,
         "timings_s": run.timings | {"this_session_s": time.perf_counter() - t_start},
         "corridor_provenance": {n: c.provenance for n, c in run.study.corridors.items()},
+        # which bottoming-out point the skin used, and why (empty without skin)
+        "study_notes": run.study.notes,
+        "f2": run.study.ratio_text(run.settings.objectives),
     }
     atomic_write_json(run.dir / MANIFEST, manifest)
 

@@ -64,10 +64,10 @@ from pedopt.uncertainty.explore import walk
 from pedopt.uncertainty.moments import InjuryMoments
 from pedopt.uncertainty.settings import (
     CORRIDOR_SCATTER_SOURCE,
-    RISK_TARGET_SOURCE,
     UncertaintySettings,
-    check_segment,
-    risk_target_sd,
+    failure_scatter,
+    risk_target_source,
+    scatter_sd,
     settings_from_dict,
     uncertainty_settings,
 )
@@ -80,7 +80,6 @@ from pedopt.uncertainty.sobol import (
     summary,
 )
 from pedopt.uncertainty.spread import Variables, identifiability, spread_rows, spread_table
-from pedopt.vocab import RESTRAINT_AT_LOCATION
 
 STAGES = (
     "near_optimal",
@@ -188,6 +187,8 @@ class Analysis:
         sel = run.require_selected()
         self.selected_eval = int(sel["eval"])
         self.x_selected = run.designs("selected")[1][0]
+        self.scatter = failure_scatter(run.study)
+        self.risk_source = risk_target_source(self.scatter)
         self.evaluator = Evaluator(
             run.study,
             run.settings.objectives,
@@ -285,7 +286,8 @@ class Analysis:
         rows = []
         for name in self.configurations:
             median = self.injury.nominal[name]
-            sd = risk_target_sd(self.run.segment, median, self.settings.risk_spread)
+            s = self.scatter[name]
+            sd = scatter_sd(s.sd_Nm, s.mean_Nm, s.n, median, self.settings.risk_spread)
             for pi, target in zip(p, median + sd * norm.ppf(p), strict=True):
                 rows.append(
                     {
@@ -378,7 +380,7 @@ class Analysis:
         }
         M = self.injury.moments(X, per)
         targets["injury_Nm"] = np.concatenate([M[:, j] for j in range(len(self.configurations))])
-        targets["assumption"] = f"risk_spread = {self.settings.risk_spread}: {RISK_TARGET_SOURCE}"
+        targets["assumption"] = f"risk_spread = {self.settings.risk_spread}: {self.risk_source}"
         atomic_write_csv(self.folder / files.RISK_TARGET, targets)
 
     def _sobol_outputs(self, X: np.ndarray) -> np.ndarray:
@@ -636,9 +638,8 @@ class Analysis:
             c: float(selected[f"{c}_injury_Nm"].iloc[0]) if len(selected) else math.nan
             for c in self.configurations
         }
-        restraint = {
-            n: RESTRAINT_AT_LOCATION[c.location] for n, c in self.run.study.corridors.items()
-        }
+        names = self.run.study.space.restraints
+        restraint = {n: names[k] for n, k in self.injury.restraint.items()}
         return spread_table(rows, selected=sel, restraint=restraint, paper=PAPER_INJURY_MOMENTS_NM)
 
     def sobol_table(self) -> pd.DataFrame:
@@ -686,7 +687,7 @@ class Analysis:
             },
             "combined_sources": list(files.COMBINED_SOURCES),
             "risk_curves": self.injury.curve_source,
-            "risk_target_assumption": RISK_TARGET_SOURCE,
+            "risk_target_assumption": self.risk_source,
             "corridor_scatter_assumption": CORRIDOR_SCATTER_SOURCE,
             "provenance": {n: c.provenance for n, c in self.run.study.corridors.items()},
         }
@@ -763,7 +764,7 @@ def run_uncertainty(  # noqa: PLR0913 - one keyword per option of `pedopt uncert
     stage's checkpoint is written.
     """
     run = open_run(run_dir, corridor_dir=corridor_dir)
-    check_segment(run.segment)
+    failure_scatter(run.study)  # refused before any work when nothing states it
     run.require_selected()
     if settings is None:
         settings = uncertainty_settings(profile, run.settings.seed)
