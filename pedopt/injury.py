@@ -460,14 +460,16 @@ def injury_block(result: InjuryResult, eval_id: int) -> dict[str, Any]:
             "paper_injury_moment_Nm": _json_number(r["paper_injury_moment_Nm"]),
             "risk_curve": result.curves[r["configuration"]].to_dict(),
         }
-    return {
+    block: dict[str, Any] = {
         "criterion": CRITERION,
         "eval": int(eval_id),
         "travel_factor": result.travel_factor,
         "risk_curve_source": result.curve_source,
-        "paper_source": PAPER_SOURCE,
-        "per_configuration": per_config,
     }
+    if any(name in PAPER_INJURY_MOMENTS_NM for name in per_config):
+        block["paper_source"] = PAPER_SOURCE  # only where the paper has values to compare
+    block["per_configuration"] = per_config
+    return block
 
 
 def injury_moments(

@@ -147,6 +147,8 @@ def test_femur_outputs_name_the_study_target_and_no_leg_source(target_run, capsy
         assert "Schreiber" not in text and "Kerrigan" not in text
     assert "assumption: femoral shafts, a test figure" in report
     assert "paper (Nm)" not in report  # the paper has no femur injury moments
+    selected = (target_run["run"] / "selected.json").read_text()
+    assert "Kerrigan" not in selected and "paper_source" not in selected
 
 
 def test_stiffness_bounds_are_the_variables_of_the_run(target_run):
