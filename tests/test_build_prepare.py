@@ -432,3 +432,23 @@ def test_metadata_alias_beside_its_column_and_two_aliases(tmp_path: Path) -> Non
     path.write_text("specimen,body_mass_kg,weight_kg\nA,70,71\n")
     with pytest.raises(CorridorError, match="'body_mass_kg' and 'weight_kg' both give mass_kg"):
         read_metadata(path)
+
+
+def test_raw_looking_curves_name_the_option_that_prepares_them(
+    series, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Built as given, raw channels (offset before contact, record past fracture) get a
+    hint naming --contact-threshold and --cut-at-failure; prepared, they get none."""
+    folder, _ = series
+    assert cli.main(base_argv(folder, tmp_path / "as_given", "--failure-moment", "400")) == 0
+    text = capsys.readouterr().out
+    assert "5 of 5 curve(s) start at" in text and "--contact-threshold N aligns" in text
+    assert "5 of 5 curve(s) end under 50% of their peak" in text and "fractures?" in text
+    notes = sidecar(tmp_path / "as_given", "femur_ap")["notes"]
+    assert "--contact-threshold" in notes and "--cut-at-failure" in notes
+    argv = base_argv(
+        folder, tmp_path / "prepared", "--contact-threshold", "100", "--cut-at-failure", "peak"
+    )
+    assert cli.main([*argv, "--moment-arm-mm", "67.5"]) == 0
+    text = capsys.readouterr().out
+    assert "start at" not in text and "fractures?" not in text

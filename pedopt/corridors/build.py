@@ -542,6 +542,12 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
     grid = {k: v[keep] for k, v in grid.items()}
     unit, x_unit = QUANTITIES[quantity], ABSCISSAE[abscissa]
     extra: list[str] = []
+    extra += prepare.raw_hints(
+        {sid: rec.full for sid, rec in prepared.items()},
+        aligned=prep.contact_threshold is not None,
+        cut=rule is not None,
+        unit=unit,
+    )
     if dropped:
         extra.append(f"{dropped} average point(s) at negative {abscissa} left out of the CSV.")
     flipped = [sid for sid, r in prepared.items() if r.flipped]

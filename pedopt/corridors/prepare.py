@@ -252,6 +252,47 @@ def cut_at_failure(curve: Curve, rule: tuple[str, float]) -> tuple[Curve, Failur
     return curve.take(slice(0, i + 1)), Failure(i, float(curve.x[i]), float(y[i]), t)
 
 
+RAW_START_SHARE = 0.02
+"""A curve whose first samples sit above this share of its peak looks like a raw channel
+with a pre-contact offset (an assumption: a prepared curve starts at about 0)."""
+RAW_FALL_SHARE = 0.5
+"""A curve that ends below this share of its peak looks like it runs past a fracture."""
+
+
+def raw_hints(curves: dict[str, Curve], *, aligned: bool, cut: bool, unit: str) -> list[str]:
+    """One-line hints for curves that look raw while the matching step is not asked for.
+
+    Without ``--contact-threshold``: curves whose first five samples' median is over
+    :data:`RAW_START_SHARE` of the peak (an offset before contact). Without
+    ``--cut-at-failure``: curves that end under :data:`RAW_FALL_SHARE` of their peak
+    (a fracture and the record after it). A hint changes nothing; it names the option.
+    """
+    hints = []
+    if not aligned:
+        offset = {
+            sid: float(np.median(c.y[:5]))
+            for sid, c in curves.items()
+            if np.median(c.y[:5]) > RAW_START_SHARE * float(np.max(c.y))
+        }
+        if offset:
+            lo, hi = min(offset.values()), max(offset.values())
+            hints.append(
+                f"{len(offset)} of {len(curves)} curve(s) start at {lo:.4g}-{hi:.4g} {unit}, "
+                f"over {RAW_START_SHARE:.0%} of their peak ({', '.join(offset)}): raw records "
+                "with an offset before contact? --contact-threshold N aligns them at contact "
+                "and removes it"
+            )
+    if not cut:
+        fallen = [sid for sid, c in curves.items() if c.y[-1] < RAW_FALL_SHARE * float(np.max(c.y))]
+        if fallen:
+            hints.append(
+                f"{len(fallen)} of {len(curves)} curve(s) end under {RAW_FALL_SHARE:.0%} of "
+                f"their peak ({', '.join(fallen)}): fractures? --cut-at-failure peak (or "
+                "drop:K) cuts them there and keeps the failure points"
+            )
+    return hints
+
+
 # --------------------------------------------------------------------------- moment arm
 
 
