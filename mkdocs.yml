@@ -61,3 +61,4 @@ nav:
       - About these notes: notes/index.md
       - Where the time goes: notes/where-the-time-goes.md
       - Input checking: notes/input-checking.md
+      - Numerics versions: notes/numerics-versions.md
