@@ -239,6 +239,8 @@ def check_simulate_all_options(p: dict[str, Path], r: Result) -> None:
     assert sorted(hist["design"].unique()) == [0, 1, 2]
     # --speed 1.2 m/s over the 42 mm of travel takes 35 ms; the corridor's 1.5 m/s 28 ms
     assert hist.loc[hist["design"] == 0, "time_s"].max() > 0.042 / 1.3
+    assert np.allclose(np.diff(hist.loc[hist["design"] == 0, "time_s"]), 2e-4)  # the interval
+    assert "moment_filtered_cfc180_Nm" in hist.columns
     assert "at dt = 2e-05 s" in r.out
     check_png("curve.png")(p, r)
     # --cfc draws the filtered moment over the raw one: not the figure of --cfc 0
@@ -503,7 +505,7 @@ CASES: dict[str, Case] = {
     "simulate": Case("simulate leg --location mid_span", check_simulate_default),
     "simulate every option": Case(
         "simulate leg --location mid_span --params {tmp}/designs.csv --dt 2e-5 --speed 1.2 "
-        "--out {tmp}/histories.csv --plot {tmp}/curve.png --cfc 180",
+        "--output-interval 2e-4 --out {tmp}/histories.csv --plot {tmp}/curve.png --cfc 180",
         check_simulate_all_options,
     ),
     "simulate selected.json": Case(
@@ -838,9 +840,14 @@ HELP_ONLY = {"bench": "a measurement takes minutes (the paper's 20,412-simulatio
 
 
 def exercised(paths: dict[str, Path]) -> set[tuple[str, str]]:
+    """What CASES run, and the README route's commands (test_readme_route.py runs those)."""
+    from test_readme_route import pedopt_lines
+
     runs: set[tuple[str, str]] = set()
     for case in CASES.values():
         runs |= usage(case.words(_AnyValue(values(paths))))
+    for line in pedopt_lines():
+        runs |= usage(shlex.split(line)[1:])
     return runs
 
 
