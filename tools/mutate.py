@@ -456,6 +456,25 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         "Schreiber et al.'s whole-leg ratio credited to a femur study's profile target",
     ),
+    # ---- issue 22: numerics version and raw-looking curves
+    Mutation(
+        "resume_across_numerics",
+        "pedopt/numerics.py",
+        '    if made == NUMERICS_VERSION:\n        return None\n    return (\n        f"refusing',
+        '    if True:\n        return None\n    return (\n        f"refusing',
+        ("tests/test_resume_guards.py::test_resume_across_numerics_is_refused",),
+        "a run of other numerics resumed, mixing two computations of f1 in one front",
+    ),
+    Mutation(
+        "raw_offset_hint_silent",
+        "pedopt/corridors/prepare.py",
+        "        if offset:\n",
+        "        if False:\n",
+        (
+            "tests/test_build_prepare.py::test_raw_looking_curves_name_the_option_that_prepares_them",
+        ),
+        "raw records with a pre-contact offset built as given without a word",
+    ),
 )
 
 
