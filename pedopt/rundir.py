@@ -58,19 +58,17 @@ def content_digest(model: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def model_digest(path: Path) -> str:
-    """Hash of a rig or study file's content (its comments do not count)."""
-    text = json.dumps(load_toml(path), sort_keys=True, default=str)
+def model_digest(path: Path, extra: str = "") -> str:
+    """Hash of a rig or study file's content (its comments do not count), and ``extra``."""
+    text = json.dumps(load_toml(path), sort_keys=True, default=str) + extra
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def rig_digest(spec: Any) -> str:
     """Hash of a rig: its file's content and the motion table it resolves to (a table may
     live in a CSV the rig file names, which the file's own digest would not see)."""
-    text = json.dumps(load_toml(spec.source_path), sort_keys=True, default=str)
-    if spec.motion_table is not None:
-        text += json.dumps(spec.motion_table)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    table = "" if spec.motion_table is None else json.dumps(spec.motion_table)
+    return model_digest(spec.source_path, table)
 
 
 def resolved_config(study: Study, settings: OptimiseSettings) -> dict[str, Any]:

@@ -11,16 +11,14 @@ followed, and the known design's curves fitted.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shlex
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from test_examples import run  # the same python/pedopt runner as the examples
 
 from pedopt.config import repo_root
 from pedopt.corridors import load_corridor
@@ -55,15 +53,6 @@ def pedopt_lines() -> list[str]:
     ]
 
 
-def _run(words: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    if words[0] == "python":
-        words = [sys.executable, *words[1:]]
-    elif words[0] == "pedopt":
-        words = [sys.executable, "-m", "pedopt", *words[1:]]
-    env = os.environ | {"PYTHONPATH": str(repo_root())}
-    return subprocess.run(words, cwd=cwd, capture_output=True, text=True, timeout=900, env=env)
-
-
 @pytest.fixture(scope="module")
 def route(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     root = tmp_path_factory.mktemp("route")
@@ -75,7 +64,7 @@ def route(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
             if words[0] == "cd":
                 cwd = cwd / words[1]
                 continue
-            out = _run(words, cwd)
+            out = run(words, cwd)
             assert out.returncode == 0, f"{part}\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
             assert "Traceback" not in out.stderr
             outputs[" ".join(words[:3])] = out.stdout
