@@ -9,7 +9,7 @@ import os
 import shlex
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pedopt.cli import add_study_arguments, study_target
 from pedopt.cli.common import (
@@ -133,7 +133,76 @@ def register(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip the injury moments and the HTML report at the end",
     )
+    population = parser.add_argument_group(
+        "calibrating each specimen (README, 'Calibrating each specimen')"
+    )
+    population.add_argument(
+        "--per-specimen",
+        metavar="SPECIMENS_DIR",
+        help="calibrate the model scaled to each specimen of this folder (the folder `corridors "
+        "build` reads: curves and metadata.csv; DIR/<configuration>/ for a study of several) "
+        "to its own curve, and the study to the population corridor; writes one run per "
+        "specimen under RUN/specimens/ and population.csv",
+    )
+    population.add_argument(
+        "--measurement-uncertainty",
+        type=_fraction,
+        metavar="F",
+        help="with --per-specimen (required): each specimen's band is +- F x its curve's peak",
+    )
+    population.add_argument(
+        "--scale-by",
+        choices=["mass", "length"],
+        default="mass",
+        help="with --per-specimen: scale the model by the metadata's mass_kg or length_mm "
+        "(default mass)",
+    )
+    reference = population.add_mutually_exclusive_group()
+    reference.add_argument(
+        "--reference-mass-kg",
+        type=_positive,
+        metavar="KG",
+        help="the reference subject's mass the model represents (default: the population "
+        "corridor's [build.reference], else the model's total mass)",
+    )
+    reference.add_argument(
+        "--reference-length-mm",
+        type=_positive,
+        metavar="MM",
+        help="the reference subject's length (default: the corridor's, else the model's)",
+    )
+    population.add_argument(
+        "--scale-rig",
+        action="store_true",
+        help="with --per-specimen: scale each configuration's rig like the model (a "
+        "metadata column 'rig' names a specimen's own rig file instead)",
+    )
+    population.add_argument(
+        "--no-corridor-fit",
+        action="store_true",
+        help="with --per-specimen: skip the calibration to the population corridor",
+    )
     parser.set_defaults(func=run)
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text.rstrip("%")) / (100.0 if text.endswith("%") else 1.0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (e.g. 0.05 or 5%)") from None
+    if not (math.isfinite(value) and 0 < value < 1):
+        raise argparse.ArgumentTypeError(f"{text}: expected a fraction in (0, 1), e.g. 0.05")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text}: expected a number > 0")
+    return value
 
 
 def resume_command(args: argparse.Namespace, run_dir: str | os.PathLike) -> str:
@@ -154,6 +223,25 @@ def resume_command(args: argparse.Namespace, run_dir: str | os.PathLike) -> str:
         words += ["--jobs", args.jobs]
     if args.no_report:
         words.append("--no-report")
+    if args.per_specimen is not None:
+        words += ["--per-specimen", shown(args.per_specimen)]
+        words += ["--measurement-uncertainty", args.measurement_uncertainty]
+        if args.scale_by != "mass":
+            words += ["--scale-by", args.scale_by]
+        for option, value in (
+            ("--reference-mass-kg", args.reference_mass_kg),
+            ("--reference-length-mm", args.reference_length_mm),
+        ):
+            if value is not None:
+                words += [option, value]
+        words += [
+            flag
+            for flag, on in (
+                ("--scale-rig", args.scale_rig),
+                ("--no-corridor-fit", args.no_corridor_fit),
+            )
+            if on
+        ]
     return " ".join(shlex.quote(str(w)) for w in words)
 
 
@@ -206,6 +294,21 @@ def _run(args: argparse.Namespace) -> int:
             "its folder)"
         )
     settings = _settings(args)
+    if args.per_specimen is not None:
+        return _run_population(args, settings)
+    population_only = [
+        f
+        for f, on in (
+            ("--measurement-uncertainty", args.measurement_uncertainty is not None),
+            ("--scale-rig", args.scale_rig),
+            ("--no-corridor-fit", args.no_corridor_fit),
+            ("--reference-mass-kg", args.reference_mass_kg is not None),
+            ("--reference-length-mm", args.reference_length_mm is not None),
+        )
+        if on
+    ]
+    if population_only:
+        raise UserError(f"{', '.join(population_only)} applies to --per-specimen DIR; give it")
     progress = Progress(args.progress, args.progress_interval)
     run_ = start_run(
         study_target(args),
@@ -261,6 +364,84 @@ def _run(args: argparse.Namespace) -> int:
         ) from None
     print(f"results: {run_.dir}")
     return 0
+
+
+def _run_population(args: argparse.Namespace, settings: OptimiseSettings) -> int:
+    from pedopt.population.pipeline import PopulationOptions, run_population
+
+    if args.measurement_uncertainty is None:
+        raise UserError(
+            "--per-specimen needs --measurement-uncertainty F: each specimen's curve is fitted "
+            "within +- F x its peak (e.g. 0.05); state it, there is no default"
+        )
+    if args.force:
+        raise UserError("--force does not apply to --per-specimen (each member resumes itself)")
+    run_dir = Path(args.resume or args.out or _population_default(args))
+    options = PopulationOptions(
+        Path(args.per_specimen),
+        args.measurement_uncertainty,
+        basis=args.scale_by,
+        reference=args.reference_mass_kg if args.scale_by == "mass" else args.reference_length_mm,
+        scale_rig=args.scale_rig,
+        corridor_fit=not args.no_corridor_fit,
+    )
+    wrong = args.reference_length_mm if args.scale_by == "mass" else args.reference_mass_kg
+    if wrong is not None:
+        raise UserError(
+            f"--scale-by {args.scale_by} with a reference "
+            f"{'length' if args.scale_by == 'mass' else 'mass'}; expected "
+            f"--reference-{'mass-kg' if args.scale_by == 'mass' else 'length-mm'}"
+        )
+    command = resume_command(args, run_dir)
+    interval = -1.0 if args.progress == "never" else args.progress_interval
+    with sigterm_as_ctrl_c():
+        try:
+            announce_compile(settings.simulation.engine)
+            result = run_population(
+                study_target(args),
+                settings,
+                options,
+                out_dir=run_dir,
+                resume=args.resume is not None,
+                corridor_dir=args.corridors,
+                jobs=args.jobs,
+                scheduler=args.scheduler,
+                progress_interval_s=interval,
+            )
+        except (RunInterrupted, KeyboardInterrupt):
+            message = f"interrupted; every finished specimen is kept; resume with: {command}"
+            raise RunInterrupted(message, command) from None
+    _population_summary(result)
+    if not args.no_report:
+        from pedopt.cli.report import write_population_outputs
+
+        print(f"report: {write_population_outputs(result.dir)}")
+    print(f"results: {result.dir}")
+    return 0
+
+
+def _population_default(args: argparse.Namespace) -> str:
+    import time
+
+    name = Path(args.study).stem if args.study else args.segment
+    return os.path.join("runs", f"{name}-specimens-{time.strftime('%Y%m%d-%H%M%S')}")
+
+
+def _population_summary(result: Any) -> None:
+    table = result.table
+    failed = [o for o in result.outcomes if o["status"] != "done"]
+    for o in failed:
+        print(f"  {o['id']}: failed: {o['reason']}")
+    cols = [c for c in table.columns if c.endswith("_nrms")]
+    for row in table.itertuples(index=False):
+        r = row._asdict()
+        fits = ", ".join(f"{c.removesuffix('_nrms')} {r[c] * 100:.2f} %" for c in cols)
+        print(
+            f"  {r['specimen']}: lambda {r['length_factor']:.4f}, f1 {r['f1']:.4f} ({fits}), "
+            f"ISO {r['iso18571_grade'] or '-'}"
+        )
+    done = int((table["status"] == "done").sum()) if len(table) else 0
+    print(f"{done} of {len(table)} specimens calibrated; population.csv in {result.dir}")
 
 
 def _summary(run_: Run, result: RunResult) -> None:

@@ -272,7 +272,7 @@ def _specimen_record(
     return rec
 
 
-def _prepare(
+def prepare_curves(
     used: list[Specimen], prep: Preparation, label: str
 ) -> tuple[dict[str, Curve], dict[str, Curve], dict[str, Prepared]]:
     """Signs, contact and failure of every included curve, unscaled: (full, used, records)."""
@@ -504,7 +504,7 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
             f"{len(used)} included specimen(s) in {where}; expected at least 2 for a "
             "corridor (check the exclude column)"
         )
-    full, parts, prepared = _prepare(used, prep, str(specimen_dir))
+    full, parts, prepared = prepare_curves(used, prep, str(specimen_dir))
     scaled: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     factors: dict[str, tuple[float, float, float]] = {}
     for sp in used:
@@ -594,6 +594,7 @@ def build_corridor(  # noqa: C901, PLR0912, PLR0913, PLR0915 - one keyword per o
     failure: dict[str, Any] = {}
     if rule is not None:
         failure = _failure_table(prepared, factors, rule, quantity, abscissa, arm)
+        failure["option"] = prep.cut_at_failure  # the rule as given: a specimen's fit re-applies it
         missing = [sid for sid, r in prepared.items() if r.failure is None]
         extra.append(
             f"Cut at failure ({failure['method']}): {failure['n']} failure point(s), moment "
