@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pedopt.errors import UserError
+from pedopt.similitude import EXPONENT
 
 QUANTITIES: dict[str, str] = {"moment": "Nm", "force": "N"}
 """Quantity -> unit of the corridor values."""
@@ -65,9 +66,15 @@ _Y_UNITS: dict[str, dict[float, str]] = {
     "force": {1000.0: "kN", 0.001: "mN"},
 }
 
-EESV_EXPONENT: dict[str, int] = {"deflection": 1, "time": 1, "force": 2, "moment": 3}
+EESV_EXPONENT: dict[str, int] = {
+    "deflection": EXPONENT["length"],
+    "time": EXPONENT["time"],
+    "force": EXPONENT["force"],
+    "moment": EXPONENT["moment"],
+}
 """Equal-stress equal-velocity scaling: a quantity scales with lambda to this power
-(Eppinger, Marcus and Morgan 1984, SAE 840885; corridor-methods.md section 1)."""
+(Eppinger, Marcus and Morgan 1984, SAE 840885; corridor-methods.md section 1). The
+exponents are :data:`pedopt.similitude.EXPONENT`'s, the one table of the rules."""
 
 
 def check_kind(quantity: str, abscissa: str) -> None:
@@ -284,7 +291,12 @@ def eesv_factors(lam: float, quantity: str, abscissa: str) -> tuple[float, float
 
 
 def length_ratio(*, specimen: float, reference: float, basis: str) -> float:
-    """lambda of one specimen: (m_ref / m)^(1/3) for ``basis='mass'``, L_ref / L for 'length'."""
+    """lambda of one specimen: (m_ref / m)^(1/3) for ``basis='mass'``, L_ref / L for 'length'.
+
+    This lambda maps a specimen onto the reference (it normalises measured curves); the
+    model scaling's :attr:`pedopt.similitude.SubjectScale.length` is its inverse,
+    reference -> subject.
+    """
     if not (math.isfinite(specimen) and specimen > 0):
         raise UserError(f"specimen {basis} {specimen!r}; expected a positive number")
     if not (math.isfinite(reference) and reference > 0):

@@ -221,9 +221,55 @@ _TOP = [
     "restraints",
     "bounds",
 ]
-_TOP_OPTIONAL = ["skin", "table4", "description", "extends"]
+_TOP_OPTIONAL = ["skin", "table4", "description", "extends", "scaled_from"]
 _BOUNDS = ["angle_increment_rad", "moment_increment_Nm", "damping_Nms"]
 _SKIN_BOUNDS = ["skin_penetration_1_m", "skin_stress_1_Pa"]
+
+
+SCALED_FROM_FIELDS = [
+    "source",
+    "source_sha256",
+    "basis",
+    "subject",
+    "reference",
+    "reference_source",
+    "length_factor",
+    "mass_factor",
+]
+"""The fields of the ``[scaled_from]`` table that ``pedopt model scale`` writes (a model or
+rig file scaled to a subject); ``unit`` and the ``subject_data`` table are optional."""
+
+
+def check_scaled_from(table: Any, path: Path | str) -> dict[str, Any]:
+    """Check a ``[scaled_from]`` table's fields and types (the factors must agree)."""
+    where = "scaled_from"
+    check_fields(table, path, where, SCALED_FROM_FIELDS, ["unit", "subject_data"])
+    for key in ("source", "source_sha256", "reference_source"):
+        _name(table[key], path, f"{where}.{key}")
+    basis = choice(table["basis"], ("mass", "length"), path, f"{where}.basis")
+    unit = {"mass": "kg", "length": "mm"}[basis]
+    if table.get("unit", unit) != unit:
+        raise ModelFileError(
+            path, f"{where}.unit", f"{table['unit']!r}; a {basis} basis is in {unit!r}"
+        )
+    for key in ("subject", "reference", "length_factor", "mass_factor"):
+        number(table[key], path, f"{where}.{key}", positive=True)
+    lam, mass = float(table["length_factor"]), float(table["mass_factor"])
+    if abs(mass - lam**3) > 1e-9 * mass:
+        raise ModelFileError(
+            path,
+            f"{where}.mass_factor",
+            f"{mass:g} is not length_factor^3 ({lam:g}^3 = {lam**3:g})",
+        )
+    data = table.get("subject_data", {})
+    if not isinstance(data, dict):
+        raise ModelFileError(path, f"{where}.subject_data", f"{data!r} is not a table")
+    for key, value in data.items():
+        if isinstance(value, bool) or not isinstance(value, str | int | float):
+            raise ModelFileError(
+                path, f"{where}.subject_data.{key}", f"{value!r}; expected text or a number"
+            )
+    return table
 
 
 def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -428,6 +474,8 @@ def load_segment(segment: str | Path, path: str | Path | None = None) -> Segment
     expected = str(segment) if named else None
     raw = read_with_base(path)
     check_fields(raw, path, "", _TOP, _TOP_OPTIONAL)
+    if "scaled_from" in raw:
+        check_scaled_from(raw["scaled_from"], path)
     name = raw["segment"]
     if not isinstance(name, str) or not name.strip():
         raise ModelFileError(path, "segment", f"{name!r} is not a name")

@@ -30,7 +30,7 @@ from pedopt.fields import (
     numbers,
     units_hint,
 )
-from pedopt.model.segment import BENDING_PLANES, SegmentModel
+from pedopt.model.segment import BENDING_PLANES, SegmentModel, check_scaled_from
 from pedopt.vocab import LOCATIONS
 
 FACET_WINDOW_MARGIN_M = 0.015
@@ -311,6 +311,7 @@ _TOP_OPTIONAL = [
     "axial_stop",
     "gravity_m_s2",
     "sources",
+    "scaled_from",
 ]
 
 
@@ -543,6 +544,8 @@ def load_rig_spec(name_or_path: str | Path) -> RigSpec:
 def rig_spec_from_dict(raw: dict[str, Any], path: Path) -> RigSpec:
     """Check a rig file's content; every rule broken names the file and the field."""
     check_fields(raw, path, "", _TOP, _TOP_OPTIONAL)
+    if "scaled_from" in raw:
+        check_scaled_from(raw["scaled_from"], path)
     sup = check_fields(raw["supports"], path, "supports", _SUPPORT_FIELDS, _SUPPORT_OPTIONAL)
     kind = choice(sup["kind"], SUPPORT_KINDS, path, "supports.kind")
     if ("inset_mm" in sup) == ("span_mm" in sup):
