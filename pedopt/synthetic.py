@@ -11,11 +11,13 @@ says it is synthetic.
 from __future__ import annotations
 
 import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from pedopt.config import load_toml
 from pedopt.errors import UserError
@@ -53,15 +55,16 @@ def _standardised(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarra
 def _known_result(
     model_file: str | os.PathLike,
     rig_file: str | os.PathLike,
-    design_file: str | os.PathLike,
+    design: str | os.PathLike | dict[str, float],
     *,
     travel_m: float,
     location: str = "",
 ) -> Any:
-    """The known design simulated on the rig (one design)."""
+    """The known design (a TOML file of variables, or the mapping) simulated on the rig."""
     model = load_segment(Path(model_file).stem, model_file)
     space = ParameterSpace(model, None)
-    variables: dict[str, Any] = load_toml(design_file)
+    variables: dict[str, Any] = design if isinstance(design, dict) else load_toml(design)
+    design_file = "the design" if isinstance(design, dict) else design
     missing = [n for n in space.names if n not in variables]
     if missing:
         raise UserError(f"{design_file}: lacks {', '.join(missing)}")
@@ -76,7 +79,7 @@ def _known_result(
 def known_curve(
     model_file: str | os.PathLike,
     rig_file: str | os.PathLike,
-    design_file: str | os.PathLike,
+    design_file: str | os.PathLike | dict[str, float],
     *,
     travel_m: float,
     quantity: str,
@@ -247,3 +250,129 @@ def write_raw_channels(  # noqa: PLR0913 - one keyword per property of the raw r
         "loading, a fracture and the record after it. Not measured data.\n",
     )
     return files, truth
+
+
+# --------------------------------------------------------------------------- a population
+
+
+@dataclass(frozen=True)
+class Population:
+    """How a synthetic population's specimens differ (every number an assumption).
+
+    Each specimen's mass is drawn about ``reference_mass_kg`` (CV ``mass_cv``); its own
+    design, in the reference subject's units, is the population's mean design with every
+    variable multiplied by ``1 + design_cv z`` (z standard normal, kept inside the bounds),
+    then scaled to the specimen (moments x lambda^3, damping x lambda^4, angles kept). Its
+    curve is simulated on the model scaled to its mass, with white noise of ``noise`` x the
+    peak per point.
+    """
+
+    n: int = 8
+    reference_mass_kg: float = 0.68
+    mass_cv: float = 0.12
+    design_cv: float = 0.10
+    noise: float = 0.005
+    points: int = 100
+    seed: int = 0
+
+
+def population_designs(
+    space: ParameterSpace, mean: dict[str, float], population: Population
+) -> tuple[np.ndarray, np.ndarray]:
+    """(masses (n,), designs in reference units (n, n_var)) drawn about ``mean``."""
+    rng = np.random.default_rng([population.seed, 23])
+    z_mass = _standardised(rng, (1, population.n))[0]
+    masses = population.reference_mass_kg * np.maximum(0.6, 1 + population.mass_cv * z_mass)
+    x_mean = np.array([float(mean[n]) for n in space.names])
+    z = rng.standard_normal((population.n, space.n_var))
+    designs = np.clip(x_mean * (1 + population.design_cv * z), space.lower, space.upper)
+    return masses, designs
+
+
+def _with_stiffness(design: dict[str, float]) -> dict[str, float]:
+    """``design`` plus each restraint segment's slope ``{r}_stiffness_k = moment_k / angle_k``
+    (Nm/rad): the variables of a study that bounds restraints as stiffness."""
+    out = dict(design)
+    for name, value in design.items():
+        if "_moment_" in name:
+            angle = design[name.replace("_moment_", "_angle_")]
+            out[name.replace("_moment_", "_stiffness_")] = value / angle
+    return out
+
+
+def write_population(  # noqa: PLR0913 - one keyword per input of the synthetic population
+    out_dir: str | os.PathLike,
+    model_file: str | os.PathLike,
+    rigs: dict[str, str | os.PathLike],
+    mean_design: str | os.PathLike,
+    population: Population,
+    *,
+    travel_m: float,
+    quantity: str,
+    cfc: float = 180.0,
+) -> pd.DataFrame:
+    """Write a synthetic population's curves and ``metadata.csv``; return the truth table.
+
+    ``rigs`` maps configuration names to rig files: one configuration writes its curves into
+    ``out_dir``, several into ``out_dir/<configuration>/``. The truth (one row per specimen:
+    mass, lambda, every variable in the specimen's units and ``_ref`` in the reference's) is
+    returned for the caller to keep outside the specimen folder (a CSV there would be read
+    as a curve).
+    """
+    from pedopt.model.scaling import scale_model
+    from pedopt.similitude import unit_exponent
+
+    model = load_segment(Path(model_file).stem, model_file)
+    space = ParameterSpace(model, None)
+    masses, designs = population_designs(space, load_toml(mean_design), population)
+    rng = np.random.default_rng([population.seed, 29])
+    out = Path(out_dir)
+    folders = {n: out if len(rigs) == 1 else out / n for n in rigs}
+    rows, truth = ["specimen,mass_kg,length_mm,sex,age,exclude"], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (mass, x_ref) in enumerate(zip(masses, designs, strict=True)):
+            sid = f"SYNP{i + 1:02d}"
+            scaled = Path(tmp) / f"{sid}.toml"
+            scale = scale_model(
+                model_file,
+                scaled,
+                mass_kg=round(float(mass), 4),
+                reference_mass_kg=population.reference_mass_kg,
+                subject={"id": sid, "synthetic": "yes"},
+            )
+            k = np.array([unit_exponent(space.units(n)) for n in space.names])
+            x = x_ref * scale.length**k
+            design = dict(zip(space.names, x.tolist(), strict=True))
+            for name, rig in rigs.items():
+                cx, cy = known_curve(
+                    scaled,
+                    rig,
+                    design,
+                    travel_m=travel_m * scale.length,
+                    quantity=quantity,
+                    abscissa="deflection",
+                    cfc=cfc,
+                )
+                grid = np.linspace(cx[0], cx[-1], population.points)
+                peak = float(np.max(np.abs(cy)))
+                yy = np.interp(grid, cx, cy) + population.noise * peak * rng.standard_normal(
+                    grid.size
+                )
+                lines = ["x,y", *(f"{a:.6g},{b:.6g}" for a, b in zip(grid, yy, strict=True))]
+                atomic_write_text(folders[name] / f"{sid}.csv", "\n".join(lines) + "\n")
+            rows.append(f"{sid},{round(float(mass), 4)},,{'MF'[i % 2]},{50 + i},no")
+            ref = dict(zip(space.names, x_ref.tolist(), strict=True))
+            truth.append(
+                {"specimen": sid, "mass_kg": round(float(mass), 4), "length_factor": scale.length}
+                | _with_stiffness(design)
+                | {f"{n}_ref": v for n, v in _with_stiffness(ref).items()}
+            )
+    for folder in folders.values():
+        atomic_write_text(folder / "metadata.csv", "\n".join(rows) + "\n")
+        atomic_write_text(
+            folder / "SYNTHETIC.md",
+            "SYNTHETIC specimen curves of a synthetic population (pedopt.synthetic."
+            "write_population): each specimen's own known design, drawn about a known mean, "
+            "simulated on the model scaled to its mass, with known noise. Not measured data.\n",
+        )
+    return pd.DataFrame(truth)
