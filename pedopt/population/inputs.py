@@ -36,7 +36,7 @@ from pedopt.corridors.build import Preparation, prepare_curves
 from pedopt.corridors.specimens import Specimen, read_specimens
 from pedopt.errors import UserError
 from pedopt.io import atomic_write_text
-from pedopt.model.scaling import reference_value, scale_model
+from pedopt.model.scaling import reference_value, scale_model, subject_scale
 from pedopt.model.segment import load_segment
 from pedopt.similitude import SubjectScale
 from pedopt.study import Study
@@ -325,9 +325,19 @@ def plan_inputs(  # noqa: PLR0913 - one keyword per option of --per-specimen
         raise UserError(f"--per-specimen {specimen_dir}: every specimen is excluded")
     model_path = Path(study.model.source_path).resolve()
     ref, ref_source = _reference(study, basis, reference, model_path)
-    subjects = {
-        sid: _subject(first[sid], basis, folders[study.configurations[0]]) for sid in included
-    }
+    where = folders[study.configurations[0]]
+    subjects = {sid: _subject(first[sid], basis, where) for sid in included}
+    column = "mass_kg" if basis == "mass" else "length_mm"
+    for sid in included:  # every specimen's size checked before anything is written
+        size: dict[str, Any] = {"mass_kg" if basis == "mass" else "length_mm": subjects[sid]}
+        size["reference_mass_kg" if basis == "mass" else "reference_length_mm"] = ref
+        try:
+            subject_scale(study.model, **size)
+        except UserError as exc:
+            raise UserError(
+                f"specimen {sid} ({where / 'metadata.csv'}, {column} {subjects[sid]:g}): "
+                f"{str(exc).split(': ', 1)[-1]}"
+            ) from None
     rig_files = {}
     for sid in included:
         given = first[sid].metadata.get("rig", "").strip()
