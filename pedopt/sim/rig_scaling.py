@@ -18,9 +18,10 @@ import tomli_w
 
 from pedopt.config import load_toml
 from pedopt.errors import UserError
+from pedopt.fields import MM
 from pedopt.io import atomic_write_text
 from pedopt.model.scaling import Rule, check_loads, header, rule_lines, scale_table, scaled_from
-from pedopt.sim.rig import MOTION_COLUMNS, _read_motion_file, load_rig_spec
+from pedopt.sim.rig import MOTION_COLUMNS, RigSpec, _read_motion_file, load_rig_spec
 from pedopt.similitude import SubjectScale
 
 RIG_RULES: dict[str, Rule] = {
@@ -84,6 +85,23 @@ def _rig_rule(key: str) -> Rule:
     raise UserError(f"{key}: no scaling rule for this rig field, so it cannot be scaled")
 
 
+def _dimensional_defaults(spec: RigSpec) -> dict[str, float]:
+    """The support fields a rig file may leave to the reader's defaults that carry a unit.
+
+    A default of the reader is the reference rig's value; the scaled file must state it
+    scaled (2e7 N/m x lambda), not leave the subject's rig to the unscaled default.
+    """
+    out = {"stiffness_N_m": spec.normal_stiffness, "damping_Ns_m": spec.normal_damping}
+    if spec.support_kind == "pivots":
+        out |= {
+            "pivot_stiffness_N_m": spec.pivot_stiffness,
+            "pivot_damping_Ns_m": spec.pivot_damping,
+        }
+    else:
+        out["roller_radius_mm"] = spec.roller_radius_m / MM
+    return out
+
+
 def _scaled_rows(rows: Any, scale: SubjectScale) -> list[list[float]]:
     """Motion table rows [time ms, displacement mm], both x lambda (the same speeds)."""
     t, d = scale.factor("time"), scale.factor("length")
@@ -100,9 +118,10 @@ def scaled_rig_text(
     beside the scaled rig, which names it.
     """
     path = Path(rig_path)
-    load_rig_spec(path)  # the source must be a valid rig
+    spec = load_rig_spec(path)  # the source must be a valid rig
     raw = load_toml(path)
     body = {k: v for k, v in raw.items() if k != "scaled_from"}
+    body["supports"] = {**_dimensional_defaults(spec), **body["supports"]}
     scaled = scale_table(body, scale, _rig_rule)
     side: dict[str, str] = {}
     motion = raw.get("motion", {})
