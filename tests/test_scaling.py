@@ -368,6 +368,12 @@ def test_the_scaled_file_states_its_rules_and_carries_scaled_from(tmp_path: Path
     lam = table["length_factor"]
     assert m1.bounds["skin_damping_Pa_s_m"] == m0.bounds["skin_damping_Pa_s_m"]  # Pa s/m: kept
     assert m1.bounds["damping_Nms"][1] == pytest.approx(m0.bounds["damping_Nms"][1] * lam**4)
+    assert m1.skin.last_point[0] == pytest.approx(m0.skin.last_point[0] * lam, rel=1e-14)
+    assert m1.skin.last_point[1] == m0.skin.last_point[1]  # a stress: kept
+    assert m1.table4["skin_point_1"][0] == pytest.approx(m0.table4["skin_point_1"][0] * lam)
+    assert m1.bounds["skin_penetration_1_m"][1] == pytest.approx(
+        m0.bounds["skin_penetration_1_m"][1] * lam
+    )
     i1 = m1.sections[0].inertia_kgm2
     np.testing.assert_allclose(i1, m0.sections[0].inertia_kgm2 * lam**5, rtol=1e-14)
 

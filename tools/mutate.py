@@ -475,6 +475,53 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         "raw records with a pre-contact offset built as given without a word",
     ),
+    # ---- issue 23: scaling a model and its rig to a subject
+    Mutation(
+        "scaled_inertia_as_mass",
+        "pedopt/similitude.py",
+        '"inertia": 5,  # mass x length^2',
+        '"inertia": 3,  # mass x length^2',
+        (
+            "tests/test_scaling.py::test_a_scaled_femur_simulates_the_reference_curve_mapped_by_the_laws",
+        ),
+        "inertias scaled by lambda^3 (as masses) instead of lambda^5",
+    ),
+    Mutation(
+        "scaled_rotational_damping_as_moment",
+        "pedopt/similitude.py",
+        '"rotational_damping": 4,',
+        '"rotational_damping": 3,',
+        (
+            "tests/test_scaling.py::test_a_scaled_femur_simulates_the_reference_curve_mapped_by_the_laws",
+        ),
+        "restraint damping (Nm s/rad) scaled by lambda^3 (as moments) instead of lambda^4",
+    ),
+    Mutation(
+        "scaled_rig_keeps_default_stiffness",
+        "pedopt/sim/rig_scaling.py",
+        'body["supports"] = {**_dimensional_defaults(spec), **body["supports"]}',
+        'body["supports"] = dict(body["supports"])',
+        (
+            "tests/test_scaling.py::test_a_scaled_femur_simulates_the_reference_curve_mapped_by_the_laws",
+        ),
+        "support stiffness and damping left to the reader's unscaled defaults in a scaled rig",
+    ),
+    Mutation(
+        "scaled_skin_penetration_kept",
+        "pedopt/model/scaling.py",
+        '"skin.last_point": ("length", "stress"),',
+        '"skin.last_point": ("angle", "stress"),',
+        ("tests/test_scaling.py::test_the_scaled_file_states_its_rules_and_carries_scaled_from",),
+        "the skin's fixed last penetration kept instead of scaled by lambda",
+    ),
+    Mutation(
+        "scaling_basis_mass_as_length",
+        "pedopt/similitude.py",
+        'return ratio ** (1.0 / 3.0) if self.basis == "mass" else ratio',
+        "return ratio",
+        ("tests/test_scaling.py::test_a_given_reference_replaces_the_model_s_own",),
+        "lambda_L taken as the mass ratio itself instead of its cube root",
+    ),
 )
 
 
