@@ -202,6 +202,25 @@ def check_femur_model(p: dict[str, Path], r: Result) -> None:
     assert "antero-posterior" in r.out and "pivots, three-point" in r.out
 
 
+def check_scaled_femur(p: dict[str, Path], r: Result) -> None:
+    assert r.out.startswith("lambda_L 1.05567, lambda_m 1.17647 ")
+    from pedopt.model.segment import load_segment
+    from pedopt.sim.rig import load_rig_spec
+
+    model = load_segment(p["tmp"] / "scaled" / "model.toml")
+    assert model.raw["scaled_from"]["subject_data"]["id"] == "SYN03"
+    assert abs(model.total_mass_kg - 0.8) < 1e-12
+    assert load_rig_spec(p["tmp"] / "scaled" / "rig.toml").raw["scaled_from"]["basis"] == "mass"
+
+
+def check_scaled_leg(p: dict[str, Path], r: Result) -> None:
+    from pedopt.model.segment import load_segment
+
+    model = load_segment(p["tmp"] / "scaled" / "leg.toml")
+    assert model.raw["scaled_from"]["reference_source"] == "--reference-length-mm"
+    assert abs(model.length_m() - 0.390 * load_segment("leg").length_m() / 0.3688) < 1e-12
+
+
 def check_femur_run(p: dict[str, Path], r: Result) -> None:
     assert (p["femur_run"] / "pareto.csv").is_file()
     assert "fitting 1 of 1 femur configurations" in r.err
@@ -473,6 +492,16 @@ CASES: dict[str, Case] = {
         "--no-scaling --citation 'synthetic test curves' --out-dir {tmp}/unscaled",
         check_unscaled,
     ),
+    "model scale": Case(
+        "model scale {femur_model} --mass-kg 0.8 --subject-id SYN03 --out "
+        "{tmp}/scaled/model.toml --rig {femur_rig} --rig-out {tmp}/scaled/rig.toml",
+        check_scaled_femur,
+    ),
+    "model scale --length-mm": Case(
+        "model scale {leg_model} --length-mm 390 --reference-length-mm 368.8 "
+        "--out {tmp}/scaled/leg.toml",
+        check_scaled_leg,
+    ),
     "model show --study": Case(
         "model show --study {femur_study} --corridors {femur_corridors}", check_femur_model
     ),
@@ -728,6 +757,8 @@ def paths(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     write_specimens(tmp / "specimens", curves, masses)
     femur = repo_root() / "examples" / "femur_pivot_pad"
     p["femur_study"] = femur / "study.toml"
+    p["femur_model"], p["femur_rig"] = femur / "model.toml", femur / "rig.toml"
+    p["leg_model"] = repo_root() / "configs" / "leg.toml"
     p["femur_corridors"] = femur / "corridors"
     p["femur_run"] = tmp / "femur-run"
     p["femur_tiny"] = tmp / "femur_tiny.toml"
