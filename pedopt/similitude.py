@@ -14,6 +14,7 @@ inverse (specimen -> reference), because it normalises measured curves onto the 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -87,7 +88,7 @@ class SubjectScale:
         unit = _BASIS_UNIT[self.basis]
         for name in ("subject", "reference"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise UserError(f"{name} {self.basis} {value!r}; expected a number in {unit}")
             if not (math.isfinite(value) and value > 0):
                 raise UserError(f"{name} {self.basis} {value!r} {unit}; expected a number > 0")

@@ -574,3 +574,27 @@ def test_every_decision_variable_unit_has_an_exponent() -> None:
     assert unit_exponent("-") == 0
     with pytest.raises(UserError, match="unit 'kg' has no scaling rule"):
         unit_exponent("kg")
+
+
+def test_a_scaled_value_out_of_its_range_is_refused_naming_the_scaled_file(
+    tmp_path: Path,
+) -> None:
+    text = (FEMUR / "model.toml").read_text()
+    assert "facet_width_mm = 30.0" in text
+    model = tmp_path / "model.toml"
+    model.write_text(text.replace("facet_width_mm = 30.0", "facet_width_mm = 150.0"))
+    out = tmp_path / "m.toml"
+    result = pedopt("model", "scale", model, "--length-mm", "600", "--out", out)
+    refused(result, "scaled by lambda_L 1.875", f"{out}: surface.facet_width_mm", "281.2")
+    assert not out.exists() and list(tmp_path.iterdir()) == [model]  # no probe left behind
+
+
+def test_the_subject_s_data_is_recorded_as_text_and_numbers(tmp_path: Path) -> None:
+    from pedopt.model.scaling import scale_model
+
+    data = {"id": "SYN02", "mass_kg": np.float64(0.74), "age": np.int64(61), "sex": "F"}
+    data |= {"length_mm": float("nan"), "note": None}  # empty metadata cells: left out
+    got = scale_model(FEMUR / "model.toml", tmp_path / "m.toml", mass_kg=0.74, subject=data)
+    assert got == SubjectScale("mass", 0.74, got.reference, got.reference_source)
+    table = load_toml(tmp_path / "m.toml")["scaled_from"]
+    assert table["subject_data"] == {"id": "SYN02", "mass_kg": 0.74, "age": 61, "sex": "F"}

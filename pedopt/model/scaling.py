@@ -195,6 +195,8 @@ def reference_value(model: SegmentModel, basis: str) -> float:
 def _toml_subject(subject: Mapping[str, Any] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in (subject or {}).items():
+        if hasattr(value, "item") and not isinstance(value, str):
+            value = value.item()  # a numpy scalar (a metadata table's cell)
         if value is None or (isinstance(value, float) and not math.isfinite(value)):
             continue  # a missing metadata cell: nothing to record
         if isinstance(value, bool) or not isinstance(value, str | int | float):
