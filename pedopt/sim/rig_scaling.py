@@ -28,7 +28,9 @@ RIG_RULES: dict[str, Rule] = {
     "name": None,
     "description": None,
     "sources": None,
-    "gravity_m_s2": "dimensionless",  # kept: the one broken similarity (it would need 1/lambda)
+    # kept as written: the one broken similarity (it would need 9.81 / lambda), which the
+    # header states on its own line
+    "gravity_m_s2": None,
     "supports.kind": None,
     "supports.source": None,
     "supports.inset_mm": "length",
