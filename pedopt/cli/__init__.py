@@ -27,7 +27,7 @@ from pedopt.errors import (
 )
 
 COMMANDS: tuple[tuple[str, str], ...] = (
-    ("model", "inspect the segment models and their rigs"),
+    ("model", "inspect segment models and their rigs; scale a model to a subject"),
     ("corridors", "check, show, import, build and plot response corridors"),
     ("simulate", "simulate bending tests of one or more designs"),
     ("optimise", "calibrate a segment (Kriging DOE + NSGA-II)"),
