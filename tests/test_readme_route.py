@@ -27,10 +27,11 @@ from pedopt.sim.rig import load_rig_spec
 HEADING = "## Bring your own data"
 
 
-def route_lines() -> list[str]:
-    """The command lines of the README's route: continuations joined, comments dropped."""
+def route_lines(heading: str = HEADING) -> list[str]:
+    """The command lines of a README section's sh block: continuations joined, comments
+    dropped."""
     text = (repo_root() / "README.md").read_text()
-    section = text.split(HEADING, 1)[1].split("\n## ", 1)[0]
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
     block = re.search(r"```sh\n(.*?)```", section, re.S)
     assert block, "the README's route has no sh block"
     lines: list[str] = []
@@ -43,22 +44,21 @@ def route_lines() -> list[str]:
     return lines
 
 
-def pedopt_lines() -> list[str]:
+def pedopt_lines(heading: str = HEADING) -> list[str]:
     """The route's ``pedopt`` commands (what test_documented_commands counts as run here)."""
     return [
         part.strip()
-        for line in route_lines()
+        for line in route_lines(heading)
         for part in line.split("&&")
         if part.strip().startswith("pedopt ")
     ]
 
 
-@pytest.fixture(scope="module")
-def route(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
-    root = tmp_path_factory.mktemp("route")
+def run_route(root: Path, heading: str = HEADING) -> dict[str, object]:
+    """Run a README section's lines in ``root`` (which gets a link to ``examples/``)."""
     (root / "examples").symlink_to(repo_root() / "examples")
     cwd, outputs = root, {}
-    for line in route_lines():
+    for line in route_lines(heading):
         for part in line.split("&&"):
             words = shlex.split(part)
             if words[0] == "cd":
@@ -69,6 +69,11 @@ def route(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
             assert "Traceback" not in out.stderr
             outputs[" ".join(words[:3])] = out.stdout
     return {"work": cwd, "outputs": outputs}
+
+
+@pytest.fixture(scope="module")
+def route(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    return run_route(tmp_path_factory.mktemp("route"))
 
 
 def test_route_is_the_whole_way(route: dict[str, object]) -> None:
