@@ -17,9 +17,17 @@ def register(p: argparse.ArgumentParser) -> None:
         "Spread of a finished run's injury moments over the near-optimal set, other seeds, "
         "corridors drawn from the band and the 50%-risk target's uncertainty; Sobol' "
         "indices of the fit errors and injury moments; which variables the corridors "
-        "identify. Writes RUN_DIR/uncertainty/ and adds a section to RUN_DIR/report.html."
+        "identify. Writes RUN_DIR/uncertainty/ and adds a section to RUN_DIR/report.html. "
+        "A population run (`pedopt optimise --per-specimen`) is analysed member by member "
+        "(the corridor fit, then each specimen, each into its own uncertainty/ with the same "
+        "options), then RUN_DIR/identifiability.csv and identifiability_summary.csv compare "
+        "what each identifies."
     )
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a finished `pedopt optimise` run folder")
+    p.add_argument(
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a finished `pedopt optimise` run folder, or a population run folder",
+    )
     p.add_argument(
         "--profile",
         default=None,
@@ -121,17 +129,15 @@ def _span(rows: Any, source: str, low: str, high: str) -> str:
     return f"{lo:.0f}-{hi:.0f}" if math.isfinite(lo) and math.isfinite(hi) else "-"
 
 
-def run(args: argparse.Namespace) -> int:
+def _settings(args: argparse.Namespace, run_: Any, folder: Any) -> Any:
+    """The analysis settings of run ``run_`` into ``folder``: a resumed analysis keeps its
+    own (options given again must agree, checked), a new one takes the profile's with the
+    options given and the run's seed unless ``--seed``."""
     import dataclasses
-    import time
-    from pathlib import Path
 
-    from pedopt.report import write_report
-    from pedopt.rundir import open_run
     from pedopt.uncertainty import files
-    from pedopt.uncertainty.pipeline import Progress, load_settings_of, run_uncertainty
-    from pedopt.uncertainty.settings import check_settings, failure_scatter, uncertainty_settings
-    from pedopt.uncertainty.spread import interval_text
+    from pedopt.uncertainty.pipeline import load_settings_of
+    from pedopt.uncertainty.settings import check_settings, uncertainty_settings
 
     overrides = {
         "seeds": args.seeds,
@@ -142,21 +148,35 @@ def run(args: argparse.Namespace) -> int:
         "sobol_method": args.sobol_method,
         "sobol_n_base": args.sobol_n_base,
     }
-    run_ = open_run(args.run_dir, corridor_dir=args.corridors)
-    failure_scatter(run_.study)  # a study that states no risk-target spread: one line, now
-    folder = Path(args.run_dir) / files.FOLDER
     if args.resume and (folder / files.CONFIG).is_file():
-        # a resumed analysis keeps its settings; options given again must agree (checked)
         settings = load_settings_of(folder)
         given = {k: v for k, v in overrides.items() if v is not None}
         if args.seed is not None:
             given["seed"] = args.seed
         if args.profile is not None:
             given["profile"] = args.profile
-        settings = check_settings(dataclasses.replace(settings, **given))
-    else:
-        seed = run_.settings.seed if args.seed is None else args.seed
-        settings = uncertainty_settings(args.profile or "default", seed, **overrides)
+        return check_settings(dataclasses.replace(settings, **given))
+    seed = run_.settings.seed if args.seed is None else args.seed
+    return uncertainty_settings(args.profile or "default", seed, **overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    from pedopt.population.layout import is_population_dir
+    from pedopt.report import write_report
+    from pedopt.rundir import open_run
+    from pedopt.uncertainty import files
+    from pedopt.uncertainty.pipeline import Progress, run_uncertainty
+    from pedopt.uncertainty.settings import failure_scatter
+    from pedopt.uncertainty.spread import interval_text
+
+    if is_population_dir(args.run_dir):
+        return _run_population(args)
+    run_ = open_run(args.run_dir, corridor_dir=args.corridors)
+    failure_scatter(run_.study)  # a study that states no risk-target spread: one line, now
+    settings = _settings(args, run_, Path(args.run_dir) / files.FOLDER)
     print(
         f"pedopt: uncertainty of {run_.dir} ({run_.segment}, {settings.profile} profile, "
         f"{settings.seeds} seeds, corridor scatter {settings.corridor_scatter})",
@@ -209,4 +229,64 @@ def run(args: argparse.Namespace) -> int:
             f"({info['n_simulations']} simulations){q2}, {info['wall_s']:.0f} s"
         )
     print(f"wrote {result.folder} in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def _run_population(args: argparse.Namespace) -> int:
+    """Every member of a population run, then what the corridor fit and each specimen
+    identify (pedopt.uncertainty.population)."""
+    from pedopt.errors import UserError
+    from pedopt.population.layout import read_population
+    from pedopt.report import write_report
+    from pedopt.uncertainty import population
+    from pedopt.uncertainty.pipeline import Progress
+
+    # each names one run's files; a population's members have their own
+    for flag, given in (("--reuse", args.reuse), ("--truth", args.truth)):
+        if given:
+            raise UserError(
+                f"{flag} names one run's files; {args.run_dir} is a population run: analyse "
+                "a member (RUN/specimens/<id> or RUN/corridor) alone to use it"
+            )
+    if args.corridors is not None:
+        raise UserError(
+            f"--corridors: {args.run_dir} is a population run, each member reads the corridor "
+            "its config.toml records"
+        )
+    members = read_population(args.run_dir).members
+    print(
+        f"pedopt: uncertainty of the population run {args.run_dir} ({len(members)} members, "
+        "one analysis each)",
+        file=sys.stderr,
+    )
+    command = _resume_command(args)
+    try:
+        with sigterm_as_ctrl_c():
+            results = population.analyse_population(
+                args.run_dir,
+                lambda run_, folder: _settings(args, run_, folder),
+                jobs=args.jobs,
+                scheduler=args.scheduler,
+                resume=args.resume,
+                progress=Progress(),
+                after_member=lambda run_dir: write_report(run_dir),
+            )
+    except (RunInterrupted, KeyboardInterrupt) as exc:
+        inner = f"{exc}; " if isinstance(exc, RunInterrupted) else ""
+        raise RunInterrupted(
+            f"{inner}interrupted; finished members and the analysis's checkpoints are safe; "
+            f"resume with: {command}",
+            command,
+        ) from None
+    _, summary = population.write_identifiability(args.run_dir, results)
+    counts = {s: sum(r.status == s for r in results) for s in ("analysed", "kept", "skipped")}
+    print(
+        f"identifiability per member ({counts['analysed']} analysed, {counts['kept']} kept, "
+        f"{counts['skipped']} skipped); near-optimal spread as a fraction of each range:"
+    )
+    print(population.summary_text(summary))
+    for r in results:
+        if r.status == "skipped":
+            print(f"skipped {r.label}: {r.note}")
+    print(f"wrote {population.LONG} and {population.SUMMARY} in {args.run_dir}")
     return 0
