@@ -475,6 +475,62 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         "raw records with a pre-contact offset built as given without a word",
     ),
+    # ---- issue 23: identifiability per specimen (pedopt uncertainty of a population run)
+    Mutation(
+        "population_tighter_or_equal",
+        "pedopt/uncertainty/population.py",
+        'row["specimens_tighter"] = int(np.sum(finite < reference))',
+        'row["specimens_tighter"] = int(np.sum(finite <= reference))',
+        (
+            "tests/test_uncertainty_population.py::"
+            "test_tighter_means_strictly_narrower_and_undetermined_specimens_are_not_counted",
+        ),
+        "a specimen as wide as the corridor fit counted as tighter",
+    ),
+    Mutation(
+        "population_undetermined_counted_identified",
+        "pedopt/uncertainty/population.py",
+        '"specimens_identified": int((specimens["identified"] == "yes").sum()),',
+        '"specimens_identified": int((specimens["identified"] != "no").sum()),',
+        (
+            "tests/test_uncertainty_population.py::"
+            "test_tighter_means_strictly_narrower_and_undetermined_specimens_are_not_counted",
+        ),
+        "an undetermined verdict counted as a specimen identifying the variable",
+    ),
+    Mutation(
+        "population_corridor_among_specimens",
+        "pedopt/uncertainty/population.py",
+        'specimens = rows_v[rows_v["member"] != CORRIDOR]',
+        "specimens = rows_v",
+        (
+            "tests/test_uncertainty_population.py::"
+            "test_tighter_means_strictly_narrower_and_undetermined_specimens_are_not_counted",
+        ),
+        "the corridor fit counted as one more specimen",
+    ),
+    Mutation(
+        "population_resume_redoes_finished",
+        "pedopt/uncertainty/population.py",
+        "if resume and finished(member.run):",
+        "if False:",
+        (
+            "tests/test_uncertainty_population.py::"
+            "test_resume_keeps_finished_members_and_resumes_an_interrupted_one",
+        ),
+        "a resumed population analysis rewrites its finished members' files",
+    ),
+    Mutation(
+        "population_missing_member_crashes",
+        "pedopt/uncertainty/population.py",
+        "except (UserError, FileNotFoundError, NotADirectoryError) as exc:",
+        "except UserError as exc:",
+        (
+            "tests/test_uncertainty_population.py::"
+            "test_a_member_without_a_run_is_reported_in_one_line_not_a_crash",
+        ),
+        "a specimen with no run folder ends the population's analysis",
+    ),
 )
 
 
