@@ -143,12 +143,13 @@ def analyse_population(  # noqa: PLR0913 - the options of `pedopt uncertainty`, 
             f"{population.dir}: a specimen is named {CORRIDOR!r}, the corridor fit's name in "
             f"{LONG}; expected another specimen id"
         )
-    plan: list[tuple[Member, str, str, RunData | None, str]] = []
+    plan: list[tuple[Member, str, str, RunData | None, UncertaintySettings | None, str]] = []
     for i, member in enumerate(members):
         is_corridor = member is population.corridor
         name = CORRIDOR if is_corridor else member.id
         label = f"{'corridor fit' if is_corridor else 'specimen ' + member.id} ({i + 1}/{n})"
         run, why = _open_member(member)
+        settings = None
         if run is not None:
             failure_scatter(run.study)  # the study's, so every member's: refused now
             folder = member.run / files.FOLDER
@@ -157,16 +158,16 @@ def analyse_population(  # noqa: PLR0913 - the options of `pedopt uncertainty`, 
                     f"{folder} holds an uncertainty analysis; pass --resume to continue (or "
                     "keep) the population's analyses, or remove the folder to start again"
                 )
-        plan.append((member, name, label, run, why))
+            settings = settings_for(run, folder)  # a bad option value: refused now
+        plan.append((member, name, label, run, settings, why))
     results = []
-    for member, name, label, run, why in plan:
-        if run is None:
+    for member, name, label, run, settings, why in plan:
+        if run is None or settings is None:
             note = f"{why} (manifest status {member.status})"
             progress(f"{label}: skipped: {note}", force=True)
             results.append(MemberResult(member, name, label, "skipped", note))
             continue
         folder = member.run / files.FOLDER
-        settings = settings_for(run, folder)
         if resume and finished(member.run):
             # the check a resume makes (same settings, same run), without rewriting a file
             kept = Analysis(run, settings, jobs=jobs, scheduler=scheduler, progress=progress)
