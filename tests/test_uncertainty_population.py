@@ -188,6 +188,7 @@ def test_the_population_tables_have_their_columns_and_the_members_counts(populat
         line = next(x for x in out.splitlines() if x.split()[:1] == [row.variable])
         assert f"{row.specimens_identified}/2" in line
         assert f"{row.corridor_identified} ({row.corridor_near_spread:.2f})" in line
+        assert line.split()[-1] == f"{row.specimens_tighter}/2"
 
 
 def test_a_member_without_a_run_is_reported_in_one_line_not_a_crash(population):
@@ -264,6 +265,7 @@ def test_the_markdown_table_is_the_summary_file(population):
         assert cells[1] == f"{row.corridor_identified} ({row.corridor_near_spread:.2f})"
         assert cells[2] == f"{row.specimens_identified}/{row.specimens}"
         assert cells[3] == f"{row.specimen_near_spread_median:.2f}"
+        assert cells[4] == f"{row.specimens_tighter}/{row.specimens}"
     assert identifiability_markdown(population["run"] / SUMMARY) == text
 
 
@@ -279,7 +281,7 @@ def _long(rows: list[tuple[str, str, str, float]]) -> pd.DataFrame:
     )
 
 
-def test_tighter_means_strictly_narrower_and_undetermined_specimens_are_not_counted():
+def test_tighter_means_strictly_narrower_and_undetermined_specimens_are_not_counted(tmp_path):
     long = _long(
         [
             ("corridor", "a", "no", 0.4),
@@ -306,6 +308,9 @@ def test_tighter_means_strictly_narrower_and_undetermined_specimens_are_not_coun
     alone = summary_table(long[long["member"] != "corridor"])
     assert alone["specimens_tighter"].isna().all()
     assert alone["corridor_near_spread"].isna().all()
+    alone.to_csv(tmp_path / SUMMARY, index=False)
+    row = identifiability_markdown(tmp_path).strip().splitlines()[2]
+    assert [c.strip() for c in row.strip("|").split("|")] == ["a", "-", "1/4", "0.40", "-"]
 
 
 # --------------------------------------------------------------------------- two speeds

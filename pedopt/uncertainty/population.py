@@ -200,11 +200,12 @@ def analyse_population(  # noqa: PLR0913 - the options of `pedopt uncertainty`, 
 
 def long_table(results: list[MemberResult]) -> pd.DataFrame:
     """Every analysed (or kept) member's identifiability rows, the member first."""
+    text = {"unit": object, "reason": object}
     frames = [
         # a table read back from CSV has NaN where the analysis wrote "" (a unitless variable)
-        r.identifiability.assign(member=r.name)[list(LONG_COLUMNS)].fillna(
-            {"unit": "", "reason": ""}
-        )
+        r.identifiability.assign(member=r.name)[list(LONG_COLUMNS)]
+        .astype(text)
+        .fillna({c: "" for c in text})
         for r in results
         if r.identifiability is not None
     ]
@@ -263,18 +264,21 @@ def _spread(value: float) -> str:
     return f"{value:.2f}" if math.isfinite(value) else "-"
 
 
-def _summary_rows(summary: pd.DataFrame) -> list[tuple[str, str, str, str]]:
-    """Variable, corridor verdict and spread, specimens identified, median specimen spread."""
+def _summary_rows(summary: pd.DataFrame) -> list[tuple[str, ...]]:
+    """Variable, corridor verdict and spread, specimens identified, their median spread,
+    specimens tighter than the corridor fit."""
     out = []
     for r in summary.itertuples(index=False):
         verdict = str(r.corridor_identified) if isinstance(r.corridor_identified, str) else ""
         corridor = f"{verdict} ({_spread(r.corridor_near_spread)})" if verdict else "-"
+        tighter = "-" if pd.isna(r.specimens_tighter) else f"{int(r.specimens_tighter)}"
         out.append(
             (
                 str(r.variable),
                 corridor,
                 f"{r.specimens_identified}/{r.specimens}",
                 _spread(float(r.specimen_near_spread_median)),
+                tighter if tighter == "-" else f"{tighter}/{r.specimens}",
             )
         )
     return out
@@ -282,7 +286,7 @@ def _summary_rows(summary: pd.DataFrame) -> list[tuple[str, str, str, str]]:
 
 def summary_text(summary: pd.DataFrame) -> str:
     """The compact table ``pedopt uncertainty`` prints for a population run."""
-    head = ("variable", "corridor fit (spread)", "specimens identified", "median spread")
+    head = ("variable", "corridor fit (spread)", "specimens identified", "median spread", "tighter")
     rows = _summary_rows(summary)
     widths = [max(len(x) for x in col) for col in zip(head, *rows, strict=True)]
     lines = [
@@ -301,7 +305,7 @@ def identifiability_markdown(path: str | os.PathLike) -> str:
             f"{csv}: no such file; expected the {SUMMARY} `pedopt uncertainty` writes into a "
             "population run"
         )
-    summary = pd.read_csv(csv, keep_default_na=False, na_values=[""])
+    summary = pd.read_csv(csv, dtype={"variable": str, "unit": str, "corridor_identified": str})
     missing = [c for c in SUMMARY_COLUMNS if c not in summary.columns]
     if missing:
         raise UserError(f"{csv}: lacks the columns {', '.join(missing)}")
@@ -311,6 +315,7 @@ def identifiability_markdown(path: str | os.PathLike) -> str:
         "corridor fit: identified (near-optimal spread)",
         "specimens identified",
         "specimens' median spread",
+        "specimens tighter than the corridor fit",
     )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(row) + " |" for row in _summary_rows(summary)]
