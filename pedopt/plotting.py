@@ -12,6 +12,7 @@ import io
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -903,4 +904,143 @@ def plot_validation(
     ax.grid(axis="y", alpha=0.3)
     _banner(fig, banner)
     fig.tight_layout(rect=(0, 0, 1, 0.93))
+    return fig
+
+
+# --------------------------------------------------------------------------- population
+
+
+@dataclass(frozen=True)
+class FitPanel:
+    """One small multiple of :func:`plot_population`: a member's corridor (its band) and
+    the selected design's simulated channel; ``result`` None (no run) draws ``note``."""
+
+    title: str
+    corridor: Corridor | None
+    result: SimulationResult | None = None
+    cfc: float = 0.0
+    note: str = ""
+
+
+POPULATION_PANEL_COLUMNS = 4
+"""Small multiples per row of the population figure (a layout choice: four 4-inch panels
+fit a report page)."""
+
+
+def _draw_population_fit(ax: Any, panel: FitPanel) -> None:
+    if panel.corridor is not None:
+        draw_corridor(ax, panel.corridor, provenance=False)
+    if panel.result is not None and panel.corridor is not None:
+        res, corridor = panel.result, panel.corridor
+        x_si, channel = corridor_channel(res, corridor, panel.cfc)
+        d = np.where(np.isfinite(res.deflection[0]), x_si * 1e3, np.nan)
+        keep = np.isfinite(d) & (d <= corridor.max_x + 1e-9)
+        cfc = f", CFC {panel.cfc:g}" if panel.cfc else ""
+        ax.plot(d[keep], channel[0][keep], c="tab:red", lw=1.8, label=f"selected design{cfc}")
+    else:
+        if panel.corridor is None:
+            ax.set_axis_off()
+        ax.text(
+            0.5,
+            0.5,
+            panel.note or "no run",
+            transform=ax.transAxes,
+            ha="center",
+            va="center",
+            color="tab:red",
+            fontsize=9,
+            wrap=True,
+        )
+    ax.set_title(panel.title, fontsize=9)
+
+
+def plot_population(
+    names: Sequence[str],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    specimens: Mapping[str, np.ndarray],
+    *,
+    mean: np.ndarray,
+    sd: np.ndarray,
+    corridor: np.ndarray | None = None,
+    units: Sequence[str] | None = None,
+    panels: Sequence[FitPanel] = (),
+    banner: str = "",
+) -> Figure:
+    """A population of calibrations: each variable's spread across specimens, then the fits.
+
+    Top: every variable in the unit interval of its bounds ``[lower, upper]`` (the
+    reference subject's), one dot per specimen (``specimens`` maps an id to its
+    back-scaled values), the population's mean +- SD as a bar and the corridor fit's value
+    as a red diamond. Below: ``panels``, one small multiple per member and configuration.
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    span = upper - lower
+    n_cols = max(1, min(POPULATION_PANEL_COLUMNS, len(panels)))
+    n_rows = math.ceil(len(panels) / n_cols)
+    fig = Figure(
+        figsize=(max(0.42 * len(names) + 5.0, 4.2 * n_cols + 1.0), 5.4 + 3.6 * n_rows),
+    )
+    grid = fig.add_gridspec(1 + n_rows, n_cols, height_ratios=[1.6] + [1.0] * n_rows)
+    ax = fig.add_subplot(grid[0, :])
+    x = np.arange(len(names))
+    shown = [(np.asarray(v, float) - lower) / span for v in specimens.values()]
+    label_each = len(specimens) <= 10
+    for k, (sid, u) in enumerate(zip(specimens, shown, strict=True)):
+        # each specimen keeps one offset across variables, so its dots can be followed
+        offset = -0.25 + 0.5 * k / max(len(specimens) - 1, 1)
+        ax.scatter(
+            x + offset,
+            u,
+            s=16,
+            color=f"C{k % 10}",
+            alpha=0.8,
+            label=sid if label_each else ("specimens" if k == 0 else None),
+            zorder=3,
+        )
+    ax.errorbar(
+        x,
+        (np.asarray(mean, float) - lower) / span,
+        yerr=np.asarray(sd, float) / span,
+        fmt="_",
+        color="k",
+        ms=14,
+        capsize=4,
+        lw=1.4,
+        label="population mean \u00b1 SD",
+        zorder=4,
+    )
+    values = [*shown]
+    if corridor is not None:
+        uc = (np.asarray(corridor, float) - lower) / span
+        values.append(uc)
+        ax.scatter(
+            x,
+            uc,
+            s=60,
+            marker="D",
+            facecolors="none",
+            edgecolors="tab:red",
+            lw=1.6,
+            label="corridor fit",
+            zorder=5,
+        )
+    finite = np.concatenate([v[np.isfinite(v)] for v in values] + [np.array([0.0, 1.0])])
+    ax.set_ylim(min(-0.05, float(finite.min()) - 0.05), max(1.05, float(finite.max()) + 0.05))
+    for bound in (0.0, 1.0):
+        ax.axhline(bound, color="0.5", lw=0.8, ls="--")
+    labels = [f"{n} ({u})" for n, u in zip(names, units, strict=True)] if units else list(names)
+    ax.set_xticks(x, labels, rotation=90, fontsize=8)
+    ax.set_xlim(-0.6, len(names) - 0.4)
+    ax.set_ylabel("(value - lower) / (upper - lower)\nreference subject's bounds", fontsize=9)
+    ax.set_title(
+        f"Selected designs of {len(specimens)} specimens, scaled back to the reference subject",
+        fontsize=10,
+    )
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0)
+    for i, panel in enumerate(panels):
+        _draw_population_fit(fig.add_subplot(grid[1 + i // n_cols, i % n_cols]), panel)
+    _banner(fig, banner)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig

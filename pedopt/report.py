@@ -754,4 +754,311 @@ def refresh_report(
     return f"refreshed {path}"
 
 
-__all__ = ["build_report", "refresh_report", "write_report"]
+# --------------------------------------------------------------------------- population
+
+POPULATION_CONFIDENCE = 0.95
+"""Confidence of the interval of the population mean the corridor fit's injury moment is
+compared with (a conventional choice, not from the paper)."""
+MANIFEST_LABELS = {
+    "study": "study",
+    "specimens_dir": "specimen folder",
+    "specimen_dir": "specimen folder",
+    "basis": "scaling basis",
+    "reference": "reference subject",
+    "measurement_uncertainty": "measurement uncertainty",
+}
+"""Names of the population manifest's keys in the summary (others are shown as they are)."""
+IDENTIFIABILITY_SUMMARY = "identifiability_summary.csv"
+
+
+def _plain(value: Any) -> str:
+    """A manifest value as text: a table's items as ``key = value``, a list comma-joined."""
+    if isinstance(value, dict):
+        return ", ".join(f"{k} = {_plain(v)}" for k, v in value.items())
+    if isinstance(value, list | tuple):
+        return ", ".join(_plain(v) for v in value)
+    return str(value)
+
+
+def _yes(value: Any) -> str:
+    """'yes', 'no' or '' for a boolean cell however the CSV spelt it."""
+    text = str(value).strip().lower()
+    if text in ("true", "yes", "1", "1.0"):
+        return "yes"
+    if text in ("false", "no", "0", "0.0"):
+        return "no"
+    return ""
+
+
+def _link(target: Path, out: Path, text: str) -> str:
+    """A link from the report at ``out`` to ``target`` when it exists, else plain text."""
+    if not target.is_file():
+        return _e(text)
+    href = Path(os.path.relpath(target, out.parent)).as_posix()
+    return f'<a href="{_e(href)}">{_e(text)}</a>'
+
+
+def _population_summary(pop: Any, tables: Any) -> str:
+    m = pop.manifest
+    skip = {"kind", "specimens", "corridor_run"}
+    rows = [[_e(MANIFEST_LABELS[k]), _e(_plain(m[k]))] for k in MANIFEST_LABELS if k in m]
+    rows += [
+        [_e(k.replace("_", " ")), _e(_plain(v))]
+        for k, v in m.items()
+        if k not in skip and k not in MANIFEST_LABELS
+    ]
+    statuses: dict[str, int] = {}
+    for s in pop.specimens:
+        statuses[s.status] = statuses.get(s.status, 0) + 1
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(statuses.items()))
+    rows.insert(0, ["specimens", f"{len(pop.specimens)} ({_e(counts or 'none')})"])
+    corridor = pop.corridor.status if pop.corridor else "none (not calibrated)"
+    rows.insert(1, ["corridor fit", _e(corridor)])
+    rows.append(["configurations", _e(", ".join(tables.configurations))])
+    return _table(["item", "value"], rows, text_cols=2)
+
+
+def _population_warning(runs: dict[str, Any]) -> str:
+    odd: dict[str, set[str]] = {}
+    for member, run in runs.items():
+        if isinstance(run, str):
+            continue
+        for c in run.study.corridors.values():
+            if c.provenance in ("reconstructed", "synthetic"):
+                odd.setdefault(c.provenance_label, set()).add(member)
+    if not odd:
+        return ""
+    parts = "; ".join(f"{kind}: {', '.join(sorted(who))}" for kind, who in sorted(odd.items()))
+    return (
+        '<div class="warning" id="provenance-warning"><strong>Corridor provenance warning'
+        f"</strong><p>The curves these calibrations were fitted to are not measured ({_e(parts)})"
+        ". Every parameter, statistic and injury moment below is only as good as the "
+        "assumptions they were made from; none is a result about real specimens.</p></div>"
+    )
+
+
+def _population_table(pop: Any, tables: Any, out: Path) -> str:
+    configs = tables.configurations
+    frame = tables.specimen_rows().set_index("specimen")
+    rows = []
+    for member in pop.specimens:
+        r = frame.loc[member.id] if member.id in frame.index else pd.Series(dtype=object)
+        status = str(r.get("status", member.status))
+        cells = [
+            _link(member.run / REPORT_NAME, out, member.id),
+            _e(status),
+            _e(r.get("basis", "")),
+            _f(r.get("subject", math.nan)),
+            _f(r.get("reference", math.nan)),
+            _f(r.get("length_factor", math.nan), ".4f"),
+            _f(r.get("mass_factor", math.nan), ".4f"),
+            _f(r.get("f1", math.nan)),
+        ]
+        cells += [_f(100 * float(r.get(f"{c}_nrms", math.nan)), ".2f") for c in configs]
+        cells += [_score(r.get("iso18571_mean")), _e(r.get("iso18571_grade", "") or "")]
+        cells += [_f(r.get(f"{c}_injury_Nm", math.nan), ".1f") for c in configs]
+        rows.append(cells)
+    header = (
+        ["specimen", "status", "basis", "subject", "reference", "length factor", "mass factor"]
+        + ["f1 (-)"]
+        + [f"{c} NRMS (%)" for c in configs]
+        + ["ISO 18571 (mean)", "grade"]
+        + [f"{c} injury moment (Nm)" for c in configs]
+    )
+    return _table(header, rows, text_cols=3)
+
+
+def _not_shown(runs: dict[str, Any]) -> str:
+    missing = [(m, why) for m, why in runs.items() if isinstance(why, str)]
+    if not missing:
+        return ""
+    items = "".join(f"<li><b>{_e(m)}</b>: {_e(why)}</li>" for m, why in missing)
+    return (
+        f'<p class="missing">{len(missing)} member(s) have no calibration to show; they are '
+        f"left out of the statistics and drawn empty in the figure:</p><ul>{items}</ul>"
+    )
+
+
+def _population_stats(tables: Any) -> str:
+    stats = tables.variable_rows()
+    rows = [
+        [
+            _e(v),
+            _e(r.get("unit", "")),
+            _f(r["n"], ".0f"),
+            _f(r["mean_ref"]),
+            _f(r["sd_ref"]),
+            _f(100 * float(r["cv"]), ".1f"),
+            _f(r["min_ref"]),
+            _f(r["max_ref"]),
+            _f(r["corridor_ref"]),
+            _e(_yes(r["corridor_inside"])),
+            _f(r["corridor_z"], ".2f"),
+        ]
+        for v, r in stats.iterrows()
+    ]
+    header = [
+        "variable",
+        "unit",
+        "n",
+        "mean",
+        "SD",
+        "CV (%)",
+        "min",
+        "max",
+        "corridor fit",
+        "inside range",
+        "z (SDs)",
+    ]
+    return (
+        '<p class="note">Every value scaled back to the reference subject (V / length factor '
+        "** k, k the exponent of the variable's unit). SD with ddof 1; CV = SD / |mean|; "
+        "inside range: the corridor fit's value lies within the specimens' min&ndash;max; "
+        "z: its distance from the mean in SDs.</p>" + _table(header, rows, text_cols=2)
+    )
+
+
+def _corridor_against_population(pop: Any, tables: Any, out: Path) -> str:
+    from scipy.stats import t as student
+
+    if pop.corridor is None:
+        return '<p class="missing">The population has no corridor fit to compare.</p>'
+    stats = tables.variable_rows()
+    inside = [v for v, r in stats.iterrows() if _yes(r["corridor_inside"]) == "yes"]
+    outside = [v for v in stats.index if v not in inside]
+    out_text = f" Outside: {_e(', '.join(outside))}." if outside else ""
+    parts = [
+        f"<p>The same study calibrated to the population's corridor "
+        f"({_link(pop.corridor.run / REPORT_NAME, out, 'its report')}). "
+        f"<b>{len(inside)} of {len(stats)}</b> corridor-fit parameters lie inside the "
+        f"per-specimen spread (min&ndash;max, reference units).{out_text}</p>"
+    ]
+    injury = tables.injury_rows()
+    rows = []
+    for c, r in injury.iterrows():
+        n, mean, sd, value = (float(r[k]) for k in ("n", "mean_ref", "sd_ref", "corridor_ref"))
+        half = math.nan
+        if n >= 2 and math.isfinite(sd):
+            half = float(student.ppf(0.5 + POPULATION_CONFIDENCE / 2, n - 1)) * sd / math.sqrt(n)
+        verdict = ""
+        if math.isfinite(half) and math.isfinite(value):
+            verdict = "yes" if abs(value - mean) <= half else "no"
+        rows.append(
+            [
+                _e(c),
+                _f(value, ".1f"),
+                _f(mean, ".1f"),
+                _f(sd, ".1f"),
+                _f(n, ".0f"),
+                f"{_f(mean - half, '.1f')}&ndash;{_f(mean + half, '.1f')}",
+                _f(r["corridor_z"], ".2f"),
+                _e(verdict or "not decidable"),
+            ]
+        )
+    if not rows:
+        parts.append('<p class="missing">No injury moments (no failure data in the study).</p>')
+        return "".join(parts)
+    level = f"{POPULATION_CONFIDENCE:.0%}"
+    header = [
+        "configuration",
+        "corridor fit (Nm)",
+        "population mean (Nm)",
+        "SD (Nm)",
+        "n",
+        f"{level} interval of the mean (Nm)",
+        "z (SDs)",
+        "corridor fit is the mean's",
+    ]
+    parts.append(
+        "<p>Is the corridor fit's injury moment the population mean's? Yes when it lies in "
+        f"the {level} interval of the specimens' mean (Student's t, n - 1 degrees of "
+        "freedom).</p>" + _table(header, rows, text_cols=1)
+    )
+    return "".join(parts)
+
+
+def _identifiability_summary(pop: Any) -> str:
+    path = pop.dir / IDENTIFIABILITY_SUMMARY
+    if not path.is_file():
+        return ""
+    frame = pd.read_csv(path)
+    columns = [
+        ("variable", "variable", None),
+        ("unit", "unit", None),
+        ("corridor_identified", "identified by the corridor", None),
+        ("corridor_near_spread", "corridor near-optimal spread", ".2f"),
+        ("specimens_identified", "specimens identifying it", ".0f"),
+        ("specimens", "specimens analysed", ".0f"),
+        ("specimen_near_spread_median", "median specimen spread", ".2f"),
+        ("specimens_tighter", "specimens tighter than the corridor", ".0f"),
+    ]
+    missing = [c for c, _, _ in columns if c not in frame.columns]
+    if missing:
+        raise UserError(
+            f"{path}: no column {missing[0]!r}; expected {', '.join(c for c, _, _ in columns)}"
+        )
+    rows = [
+        [_e(r[c]) if spec is None else _f(r[c], spec) for c, _, spec in columns]
+        for _, r in frame.iterrows()
+    ]
+    return (
+        "<h2>Identifiability per specimen</h2>"
+        "<p>The identifiability analysis of the corridor fit beside each specimen's (spreads "
+        "as fractions of each variable's range; from identifiability_summary.csv).</p>"
+        + _table([h for _, h, _ in columns], rows, text_cols=3)
+    )
+
+
+def build_population_report(population_dir: str | os.PathLike, out: Path | None = None) -> str:
+    """The report of a population run as one HTML document (no simulation); ``out``, where
+    it will be written, makes the links to the members' reports relative to it."""
+    from pedopt.population.layout import FIGURE, read_population
+    from pedopt.population.plots import open_members, read_tables
+
+    pop = read_population(population_dir)
+    out = out if out is not None else pop.dir / REPORT_NAME
+    tables = read_tables(pop)
+    runs = open_members(pop)
+    title = f"pedopt population report: {pop.dir.name}"
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{_e(title)}</h1>",
+        f'<p class="note">Population run {_e(pop.dir.resolve())}; report by pedopt '
+        f"{_e(__version__)} on {_e(time.strftime('%Y-%m-%d %H:%M'))}.</p>",
+        _population_warning(runs),
+        "<h2>Summary</h2>",
+        _population_summary(pop, tables),
+        "<h2>Population</h2>",
+        _population_table(pop, tables, out),
+        _not_shown(runs),
+        "<h2>Parameter statistics</h2>",
+        _population_stats(tables),
+        "<h2>Parameters and fits</h2>",
+        _img_file(pop.dir / FIGURE, "parameter spread and the fits of every specimen"),
+        "<h2>Corridor against population</h2>",
+        _corridor_against_population(pop, tables, out),
+        _identifiability_summary(pop),
+        "</body></html>",
+    ]
+    return "\n".join(p for p in parts if p)
+
+
+def write_population_report(
+    population_dir: str | os.PathLike, out: str | os.PathLike | None = None
+) -> Path:
+    """Write the report of a population run (default ``RUN/report.html``); return its path."""
+    path = Path(out) if out is not None else Path(population_dir) / REPORT_NAME
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise UserError(f"report output {path}; expected a file name ending in .html")
+    return atomic_write_text(path, build_population_report(population_dir, path))
+
+
+__all__ = [
+    "build_population_report",
+    "build_report",
+    "refresh_report",
+    "write_population_report",
+    "write_report",
+]

@@ -1,4 +1,5 @@
-"""``pedopt report``: render a run's HTML report, computing missing injury moments first."""
+"""``pedopt report``: render a run's HTML report, computing missing injury moments first;
+on a population run (``pedopt optimise --per-specimen``), its figure and population report."""
 
 from __future__ import annotations
 
@@ -12,7 +13,10 @@ from pedopt.cli.common import add_run_sources
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "run_dir", metavar="RUN_DIR", help="a finished `pedopt optimise` run folder"
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a finished `pedopt optimise` run folder, or a population folder of "
+        "`pedopt optimise --per-specimen` (writes its population.png and report.html)",
     )
     parser.add_argument("--out", default=None, help="output file (default RUN_DIR/report.html)")
     add_run_sources(parser)
@@ -43,11 +47,32 @@ def write_with_injury(
     return write_report(run, out)
 
 
+def write_population(run_dir: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
+    """Draw a population run's figure, then render its report (the members' own runs are
+    read as they are: their reports are ``pedopt report RUN/specimens/ID``)."""
+    from pedopt.population.plots import write_population_figure
+    from pedopt.report import write_population_report
+
+    print(f"wrote {write_population_figure(run_dir)}")
+    return write_population_report(run_dir, out)
+
+
 def run(args: argparse.Namespace) -> int:
+    from pedopt.errors import UserError
     from pedopt.io import check_writable
+    from pedopt.population.layout import is_population_dir
 
     if args.out is not None:
         check_writable(args.out, option="--out")
+    if is_population_dir(args.run_dir):
+        given = [o for o, v in (("--corridors", args.corridors), ("--study", args.study)) if v]
+        if given:
+            raise UserError(
+                f"{given[0]} applies to one run; {args.run_dir} is a population run, whose "
+                "members record their own corridors and study"
+            )
+        print(f"wrote {write_population(args.run_dir, args.out)}")
+        return 0
     path = write_with_injury(
         args.run_dir, args.out, corridor_dir=args.corridors, study_file=args.study
     )
