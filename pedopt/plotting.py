@@ -1039,8 +1039,13 @@ def plot_population(
     )
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0)
+    keyed = False
     for i, panel in enumerate(panels):
-        _draw_population_fit(fig.add_subplot(grid[1 + i // n_cols, i % n_cols]), panel)
+        sub = fig.add_subplot(grid[1 + i // n_cols, i % n_cols])
+        _draw_population_fit(sub, panel)
+        if not keyed and panel.result is not None:  # every panel draws the same elements
+            sub.legend(fontsize=7, loc="upper left")
+            keyed = True
     _banner(fig, banner)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig

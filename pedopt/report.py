@@ -819,16 +819,16 @@ def _population_summary(pop: Any, tables: Any) -> str:
 
 
 def _population_warning(runs: dict[str, Any]) -> str:
-    odd: dict[str, set[str]] = {}
+    odd: dict[str, dict[str, None]] = {}  # the members of each kind, in the population's order
     for member, run in runs.items():
         if isinstance(run, str):
             continue
         for c in run.study.corridors.values():
             if c.provenance in ("reconstructed", "synthetic"):
-                odd.setdefault(c.provenance_label, set()).add(member)
+                odd.setdefault(c.provenance_label, {})[member] = None
     if not odd:
         return ""
-    parts = "; ".join(f"{kind}: {', '.join(sorted(who))}" for kind, who in sorted(odd.items()))
+    parts = "; ".join(f"{kind}: {', '.join(who)}" for kind, who in sorted(odd.items()))
     return (
         '<div class="warning" id="provenance-warning"><strong>Corridor provenance warning'
         f"</strong><p>The curves these calibrations were fitted to are not measured ({_e(parts)})"
