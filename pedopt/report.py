@@ -918,8 +918,10 @@ def _population_stats(tables: Any) -> str:
     )
 
 
-def _corridor_against_population(pop: Any, tables: Any, out: Path) -> str:
+def _corridor_against_population(pop: Any, tables: Any, runs: dict[str, Any], out: Path) -> str:
     from scipy.stats import t as student
+
+    from pedopt.population.layout import CORRIDOR_RUN
 
     if pop.corridor is None:
         return '<p class="missing">The population has no corridor fit to compare.</p>'
@@ -927,10 +929,17 @@ def _corridor_against_population(pop: Any, tables: Any, out: Path) -> str:
     inside = [v for v, r in stats.iterrows() if _yes(r["corridor_inside"]) == "yes"]
     outside = [v for v in stats.index if v not in inside]
     out_text = f" Outside: {_e(', '.join(outside))}." if outside else ""
+    own = pop.corridor.run / REPORT_NAME
+    fit = runs.get(CORRIDOR_RUN)
+    fit_text = (
+        f"f1 = {_f(fit.require_selected()['f1'])}"
+        if not isinstance(fit, str | None)
+        else _e(fit or pop.corridor.status)
+    )
     parts = [
-        f"<p>The same study calibrated to the population's corridor "
-        f"({_link(pop.corridor.run / REPORT_NAME, out, 'its report')}). "
-        f"<b>{len(inside)} of {len(stats)}</b> corridor-fit parameters lie inside the "
+        f"<p>The same study calibrated to the population's corridor ({fit_text}"
+        + (f"; {_link(own, out, 'its report')}" if own.is_file() else "")
+        + f"). <b>{len(inside)} of {len(stats)}</b> corridor-fit parameters lie inside the "
         f"per-specimen spread (min&ndash;max, reference units).{out_text}</p>"
     ]
     injury = tables.injury_rows()
@@ -1038,7 +1047,7 @@ def build_population_report(population_dir: str | os.PathLike, out: Path | None 
         "<h2>Parameters and fits</h2>",
         _img_file(pop.dir / FIGURE, "parameter spread and the fits of every specimen"),
         "<h2>Corridor against population</h2>",
-        _corridor_against_population(pop, tables, out),
+        _corridor_against_population(pop, tables, runs, out),
         _identifiability_summary(pop),
         "</body></html>",
     ]

@@ -278,3 +278,47 @@ def test_a_population_refuses_one_runs_options_and_a_missing_summary(population,
     (population / "population_summary.csv").unlink()
     assert cli.main(["report", str(population)]) == 2
     assert "population_summary.csv: missing" in capsys.readouterr().err
+
+
+def test_the_figure_draws_back_scaled_values_in_the_reference_bounds(population):
+    from pedopt.population import plots
+
+    write_population(population)
+    fig = plots.population_figure(population)
+    space = open_run(population / "corridor").study.space
+    frame = pd.read_csv(population / "population.csv").set_index("specimen")
+    top = fig.axes[0]
+    assert [t.get_text() for t in top.get_xticklabels()] == [
+        f"{n} ({space.units(n)})" for n in space.names
+    ]
+    for k, specimen in enumerate(FACTORS):  # one scatter per specimen, in population order
+        drawn = top.collections[k].get_offsets()[:, 1]
+        ref = frame.loc[specimen, [f"{n}_ref" for n in space.names]].to_numpy(float)
+        np.testing.assert_allclose(drawn, (ref - space.lower) / (space.upper - space.lower))
+    # the small multiples: the corridor fit and each specimen, titled with its NRMS
+    titles = [ax.get_title() for ax in fig.axes[1:]]
+    assert titles[0].startswith("corridor fit\nNRMS ")
+    nrms = 100 * frame.loc["SYN02", "femur_pivot_pad_nrms"]
+    assert f"SYN02\nNRMS {nrms:.1f} %" in titles
+    assert "SYNTHETIC" in " ".join(t.get_text() for t in fig.texts)
+
+
+def test_without_a_corridor_fit_the_bounds_are_a_specimens_scaled_back(population):
+    from pedopt.population import plots
+    from pedopt.population.layout import read_population
+
+    write_population(population)
+    manifest = json.loads((population / "population.json").read_text())
+    del manifest["corridor_run"]
+    (population / "population.json").write_text(json.dumps(manifest))
+    frame = pd.read_csv(population / "population.csv")
+    frame.loc[frame["specimen"] == "SYN01", "length_factor"] = 1.25
+    frame.to_csv(population / "population.csv", index=False)
+    pop = read_population(population)
+    tables = plots.read_tables(pop)
+    lower, upper, units = plots.reference_bounds(tables, plots.open_members(pop))
+    space = open_run(population / "specimens" / "SYN01").study.space
+    scale = 1.25 ** np.array([EXPONENT[space.units(n)] for n in space.names])
+    np.testing.assert_allclose(lower, space.lower / scale)
+    np.testing.assert_allclose(upper, space.upper / scale)
+    assert units == [space.units(n) for n in space.names]
