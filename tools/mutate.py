@@ -475,6 +475,37 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         "raw records with a pre-contact offset built as given without a word",
     ),
+    # ---- issue 23: the population figure and report
+    Mutation(
+        "population_figure_in_specimen_units",
+        "pedopt/population/plots.py",
+        'ref = [f"{n}_ref" for n in names]',
+        "ref = list(names)",
+        (
+            "tests/test_population_report.py::"
+            "test_the_figure_draws_back_scaled_values_in_the_reference_bounds",
+        ),
+        "the population figure compares specimens in their own scaled units, not the reference's",
+    ),
+    Mutation(
+        "population_bounds_not_scaled_back",
+        "pedopt/population/plots.py",
+        "if member != CORRIDOR_RUN:",
+        "if False:",
+        (
+            "tests/test_population_report.py::"
+            "test_without_a_corridor_fit_the_bounds_are_a_specimens_scaled_back",
+        ),
+        "a specimen's scaled bounds taken for the reference subject's",
+    ),
+    Mutation(
+        "population_failed_specimen_unsaid",
+        "pedopt/report.py",
+        "if isinstance(why, str)]\n    if not missing:",
+        "if isinstance(why, str)]\n    if True:",
+        ("tests/test_population_report.py::test_a_failed_specimen_still_renders_and_says_so",),
+        "a specimen whose calibration failed silently left out of the population report",
+    ),
 )
 
 
