@@ -7,7 +7,10 @@ stiffness-ratio flags), its injury moments beside the paper's, and timings. The 
 renders what the run directory holds: it never simulates (``pedopt report`` computes
 missing injury moments first, and says so). ``pedopt validate`` and ``pedopt injury``
 re-render an existing ``report.html`` once their outputs are written
-(:func:`refresh_report`), so it does not go stale.
+(:func:`refresh_report`), so it does not go stale. A population run (``pedopt optimise
+--per-specimen``) gets its own report (:func:`write_population_report`): the manifest,
+the specimens' fits and back-scaled parameters, their statistics, the corridor fit against
+them and, when written, the per-specimen identifiability.
 """
 
 from __future__ import annotations
