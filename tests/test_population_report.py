@@ -322,3 +322,17 @@ def test_without_a_corridor_fit_the_bounds_are_a_specimens_scaled_back(populatio
     np.testing.assert_allclose(lower, space.lower / scale)
     np.testing.assert_allclose(upper, space.upper / scale)
     assert units == [space.units(n) for n in space.names]
+
+
+def test_tables_missing_a_column_are_named_in_one_line(population, capsys):
+    write_population(population)
+    ident = population / "identifiability_summary.csv"
+    ident.write_text("variable,unit,corridor_identified\nj1_damping,Nms,no\n")
+    assert cli.main(["report", str(population)]) == 2
+    err = capsys.readouterr().err
+    assert "identifiability_summary.csv: no column 'corridor_near_spread'" in err
+    ident.unlink()
+    summary = pd.read_csv(population / "population_summary.csv")
+    summary.drop(columns="corridor_ref").to_csv(population / "population_summary.csv", index=False)
+    assert cli.main(["report", str(population)]) == 2
+    assert "population_summary.csv: no column 'corridor_ref'" in capsys.readouterr().err

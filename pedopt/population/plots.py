@@ -23,7 +23,9 @@ from pedopt.population.layout import (
     CORRIDOR_RUN,
     FIGURE,
     POPULATION,
+    POPULATION_COLUMNS,
     SUMMARY,
+    SUMMARY_COLUMNS,
     Member,
     Population,
     read_population,
@@ -81,12 +83,15 @@ def read_tables(pop: Population) -> Tables:
             )
         frames.append(pd.read_csv(path, dtype={"specimen": str, "variable": str}))
     population, summary = frames
-    for frame, name, column in (
-        (population, POPULATION, "specimen"),
-        (summary, SUMMARY, "variable"),
+    for frame, name, columns in (
+        (population, POPULATION, POPULATION_COLUMNS),
+        (summary, SUMMARY, SUMMARY_COLUMNS),
     ):
-        if column not in frame.columns:
-            raise UserError(f"{pop.dir / name}: no {column!r} column; expected the layout's")
+        missing = [c for c in columns if c not in frame.columns]
+        if missing:
+            raise UserError(
+                f"{pop.dir / name}: no column {missing[0]!r}; expected {', '.join(columns)}"
+            )
     return Tables(population, summary)
 
 
