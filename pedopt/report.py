@@ -793,6 +793,11 @@ def _yes(value: Any) -> str:
     return ""
 
 
+def _text(value: Any) -> str:
+    """A text cell of a CSV row: '' for an empty one (pandas reads it as NaN)."""
+    return "" if value is None or (isinstance(value, float) and math.isnan(value)) else _e(value)
+
+
 def _link(target: Path, out: Path, text: str) -> str:
     """A link from the report at ``out`` to ``target`` when it exists, else plain text."""
     if not target.is_file():
@@ -850,7 +855,7 @@ def _population_table(pop: Any, tables: Any, out: Path) -> str:
         cells = [
             _link(member.run / REPORT_NAME, out, member.id),
             _e(status),
-            _e(r.get("basis", "")),
+            _text(r.get("basis")),
             _f(r.get("subject", math.nan)),
             _f(r.get("reference", math.nan)),
             _f(r.get("length_factor", math.nan), ".4f"),
@@ -858,7 +863,7 @@ def _population_table(pop: Any, tables: Any, out: Path) -> str:
             _f(r.get("f1", math.nan)),
         ]
         cells += [_f(100 * float(r.get(f"{c}_nrms", math.nan)), ".2f") for c in configs]
-        cells += [_score(r.get("iso18571_mean")), _e(r.get("iso18571_grade", "") or "")]
+        cells += [_score(r.get("iso18571_mean")), _text(r.get("iso18571_grade"))]
         cells += [_f(r.get(f"{c}_injury_Nm", math.nan), ".1f") for c in configs]
         rows.append(cells)
     header = (

@@ -258,7 +258,8 @@ def test_a_failed_specimen_still_renders_and_says_so(population, capsys):
     assert not (population / "specimens" / "SYN03").exists()
     text = _report(population, capsys)
     table = _section(text, "Population")
-    assert '<td class="text">SYN03</td><td class="text">failed</td>' in table
+    assert '<td class="text">SYN03</td><td class="text">failed</td><td class="text"></td>' in table
+    assert "nan" not in table.lower()
     assert "<b>SYN03</b>: failed: no selected design" in table
     assert '<td class="text">SYN01</td><td class="text">done</td>' in table
 

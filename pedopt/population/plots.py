@@ -124,7 +124,8 @@ def reference_bounds(
     exponents = tables.variable_rows()["exponent"].astype(float)
     factors = tables.population.set_index(tables.population["specimen"].astype(str))
     for member, run in runs.items():
-        if isinstance(run, str):
+        known = member == CORRIDOR_RUN or member in factors.index
+        if isinstance(run, str) or not known:
             continue
         space = run.study.space
         missing = [n for n in names if n not in space.names]
@@ -137,6 +138,8 @@ def reference_bounds(
         scale = np.ones(len(names))
         if member != CORRIDOR_RUN:
             lf = float(factors.loc[member, "length_factor"])
+            if not lf > 0:
+                continue  # no usable factor: the next member's bounds
             scale = lf ** exponents.reindex(names).to_numpy(float)
         units = [space.units(n) for n in names]
         return space.lower[idx] / scale, space.upper[idx] / scale, units
