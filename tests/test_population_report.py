@@ -3,15 +3,15 @@
 The fixture is a population directory made by hand: small calibrations of the femur
 example (a smaller copy of its quick profile) as the corridor fit and two specimens, the
 manifest of :mod:`pedopt.population.layout`, and ``population.csv`` /
-``population_summary.csv`` filled from the runs' ``selected.json``. The specimens' runs are
-not scaled: their length factors are stand-ins, applied only to the tables, so that the
-back-scaled columns differ from the raw ones as they will in a real population.
+``population_summary.csv`` written from the runs by the pipeline's own writer
+(:func:`pedopt.population.summary.write_tables`). The specimens' runs are not scaled: their
+length factors are stand-ins, applied only to the tables, so that the back-scaled columns
+differ from the raw ones as they will in a real population.
 """
 
 from __future__ import annotations
 
 import json
-import re
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -25,14 +25,14 @@ from pedopt.config import repo_root
 from pedopt.injury import compute_injury, write_injury
 from pedopt.optimise.driver import Progress, execute, start_run
 from pedopt.optimise.settings import load_settings
-from pedopt.population.layout import POPULATION_COLUMNS, SUMMARY_COLUMNS
+from pedopt.population.layout import read_population
+from pedopt.population.summary import write_tables
 from pedopt.rundir import open_run
 
 EXAMPLE = repo_root() / "examples" / "femur_pivot_pad"
-SMALLER = {"n_initial": 32, "batch_size": 8, "budget": 32, "pop_size": 16, "n_offsprings": 16}
-"""The quick profile cut down so that one calibration takes seconds (the test checks the
-report, not the fit)."""
 GENERATIONS = 5
+"""With a DOE of 32 designs and a population of 16, the quick profile cut down so that one
+calibration takes seconds (the test checks the report, not the fit)."""
 FACTORS = {"SYN01": 1.0, "SYN02": 1.08}
 """Stand-in length factors of the two specimens (see the module docstring)."""
 EXPONENT = {"rad": 0, "Nm": 3, "Nms": 4}
@@ -41,20 +41,15 @@ EXPONENT = {"rad": 0, "Nm": 3, "Nms": 4}
 SEEDS = {"corridor": 3, "SYN01": 5, "SYN02": 11}
 
 
-def _small_profile(folder: Path) -> Path:
-    text = (EXAMPLE / "optimise.toml").read_text()
-    for key, value in SMALLER.items():
-        text, n = re.subn(rf"(?m)^{key} = \d+", f"{key} = {value}", text)
-        assert n == 1, key
-    text, n = re.subn(r"(?m)^max_generations = \d+", f"max_generations = {GENERATIONS}", text)
-    assert n == 1
-    path = folder / "optimise.toml"
-    path.write_text(text)
-    return path
-
-
 def _calibrate(example: Path, out: Path, seed: int) -> None:
-    settings = replace(load_settings("quick", example / "optimise.toml"), seed=seed)
+    s = load_settings("quick", example / "optimise.toml")
+    settings = replace(
+        s,
+        seed=seed,
+        doe=replace(s.doe, n_initial=32, batch_size=8, budget=32),
+        nsga2=replace(s.nsga2, pop_size=16, n_offsprings=16),
+        termination=replace(s.termination, max_generations=GENERATIONS),
+    )
     run = start_run(
         example / "study.toml",
         settings,
@@ -67,96 +62,41 @@ def _calibrate(example: Path, out: Path, seed: int) -> None:
     write_injury(opened, compute_injury(opened, "selected"))
 
 
-def _row(run_dir: Path, specimen: str, factor: float) -> dict:
-    run = open_run(run_dir)
-    sel = run.require_selected()
-    injury = pd.read_csv(run_dir / "injury.csv").set_index("configuration")
-    row = {
-        "specimen": specimen,
-        "status": "done",
-        "run": f"specimens/{specimen}",
-        "basis": "length",
-        "subject": 320.0 * factor,
-        "reference": 320.0,
-        "length_factor": factor,
-        "mass_factor": factor**3,
-        **{k: sel[k] for k in ("f1", "f2", "iso18571_mean", "iso18571_grade")},
-    }
-    for name, m in sel["per_configuration"].items():
-        row[f"{name}_nrms"] = m["nrms"]
-        row[f"{name}_inside"] = m["inside"]
-        row[f"{name}_iso18571"] = m["iso18571"]
-        row[f"{name}_injury_Nm"] = injury.loc[name, "injury_moment_Nm"]
-    for v in run.study.space.names:
-        row[v] = sel["variables"][v]
-        row[f"{v}_ref"] = sel["variables"][v] / factor ** EXPONENT[run.study.space.units(v)]
-    return row
-
-
-def _stats(values: np.ndarray, corridor: float) -> dict:
-    mean, sd = float(np.mean(values)), float(np.std(values, ddof=1))
-    return {
-        "n": len(values),
-        "mean_ref": mean,
-        "sd_ref": sd,
-        "cv": sd / abs(mean),
-        "min_ref": float(values.min()),
-        "max_ref": float(values.max()),
-        "corridor_ref": corridor,
-        "corridor_inside": bool(values.min() <= corridor <= values.max()),
-        "corridor_z": (corridor - mean) / sd,
-    }
-
-
 def write_population(pop: Path, failed: tuple[str, ...] = ()) -> None:
-    """population.json, population.csv and population_summary.csv of ``pop`` (a stand-in
-    for the coordinator's writer), ``failed`` specimens with no run."""
+    """population.json as ``optimise --per-specimen`` writes it once its members are done
+    (``failed`` specimens with no run), then its tables by the pipeline's own writer."""
     ids = [*FACTORS, *failed]
+    specimens = [
+        {
+            "id": s,
+            "run": f"specimens/{s}",
+            "inputs": f"inputs/{s}",
+            "status": "failed" if s in failed else "done",
+            "reason": "the calibration diverged (planted by the test)" if s in failed else "",
+            "subject": 320.0 * FACTORS.get(s, 1.1),
+            "length_factor": FACTORS.get(s, 1.1),
+            "mass_factor": FACTORS.get(s, 1.1) ** 3,
+        }
+        for s in ids
+    ]
     manifest = {
         "kind": "population",
         "study": str(pop.parent / "example" / "study.toml"),
-        "specimens_dir": str(EXAMPLE / "specimens"),
+        "segment": "femur",
+        "configurations": ["femur_pivot_pad"],
+        "specimen_dir": str(EXAMPLE / "specimens"),
         "basis": "length",
-        "reference": {"length_mm": 320.0, "mass_kg": 0.68},
-        "measurement_uncertainty": {"relative": 0.05},
-        "specimens": [
-            {"id": s, "run": f"specimens/{s}", "status": "failed" if s in failed else "done"}
-            for s in ids
-        ],
-        "corridor_run": {"run": "corridor", "status": "done"},
+        "reference": 320.0,
+        "reference_unit": "mm",
+        "reference_source": "stated by the test",
+        "measurement_uncertainty": 0.05,
+        "specimens": specimens,
+        "corridor_run": {"run": "corridor", "status": "done", "reason": ""},
     }
     (pop / "population.json").write_text(json.dumps(manifest, indent=1))
-    rows = [_row(pop / "specimens" / s, s, f) for s, f in FACTORS.items()]
-    rows += [{"specimen": s, "status": "failed", "run": f"specimens/{s}"} for s in failed]
-    frame = pd.DataFrame(rows)
-    assert list(frame.columns[: len(POPULATION_COLUMNS)]) == list(POPULATION_COLUMNS)
-    frame.to_csv(pop / "population.csv", index=False)
-    corridor = open_run(pop / "corridor")
-    space, sel = corridor.study.space, corridor.require_selected()
-    done = frame[frame["status"] == "done"]
-    summary = [
-        {
-            "variable": v,
-            "unit": space.units(v),
-            "exponent": EXPONENT[space.units(v)],
-            **_stats(done[f"{v}_ref"].to_numpy(float), sel["variables"][v]),
-        }
-        for v in space.names
-    ]
-    injury = pd.read_csv(pop / "corridor" / "injury.csv").set_index("configuration")
-    for name in corridor.study.configurations:
-        values = done[f"{name}_injury_Nm"].to_numpy(float)
-        summary.append(
-            {
-                "variable": f"injury:{name}",
-                "unit": "Nm",
-                "exponent": 3,
-                **_stats(values, float(injury.loc[name, "injury_moment_Nm"])),
-            }
-        )
-    table = pd.DataFrame(summary)
-    assert list(table.columns) == list(SUMMARY_COLUMNS)
-    table.to_csv(pop / "population_summary.csv", index=False)
+    space = open_run(pop / "corridor").study.space
+    units = {n: space.units(n) for n in space.names}
+    write_tables(read_population(pop), units, ["femur_pivot_pad"])
 
 
 @pytest.fixture(scope="module")
@@ -165,10 +105,9 @@ def base(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("population")
     example = root / "example"
     example.mkdir()
-    for name in ("model.toml", "rig.toml", "study.toml"):
+    for name in ("model.toml", "rig.toml", "study.toml", "optimise.toml"):
         shutil.copy(EXAMPLE / name, example / name)
     shutil.copytree(EXAMPLE / "corridors", example / "corridors")
-    _small_profile(example)
     pop = root / "pop"
     for member, seed in SEEDS.items():
         out = pop / "corridor" if member == "corridor" else pop / "specimens" / member
@@ -212,7 +151,8 @@ def test_the_report_names_every_specimen_and_shows_the_statistics(population, ca
         assert f'<td class="text">{r["variable"]}</td>' in stats
         assert f"<td>{r['mean_ref']:.4g}</td>" in stats and f"<td>{r['sd_ref']:.4g}</td>" in stats
         assert f"<td>{100 * r['cv']:.1f}</td>" in stats
-    inside = int(summary["corridor_inside"][~summary["variable"].str.startswith("injury:")].sum())
+    variables = summary[~summary["variable"].str.startswith("injury:")]
+    inside = int((variables["corridor_inside"] == "yes").sum())
     against = _section(text, "Corridor against population")
     assert f"<b>{inside} of {len(summary) - 1}</b> corridor-fit parameters" in against
     injury = summary[summary["variable"].str.startswith("injury:")].iloc[0]
@@ -258,9 +198,10 @@ def test_a_failed_specimen_still_renders_and_says_so(population, capsys):
     assert not (population / "specimens" / "SYN03").exists()
     text = _report(population, capsys)
     table = _section(text, "Population")
-    assert '<td class="text">SYN03</td><td class="text">failed</td><td class="text"></td>' in table
+    row = table.split('<td class="text">SYN03</td><td class="text">failed</td>', 1)
+    assert len(row) == 2 and "<td>&ndash;</td>" in row[1].split("</tr>", 1)[0]  # no f1
     assert "nan" not in table.lower()
-    assert "<b>SYN03</b>: failed: no selected design" in table
+    assert "<b>SYN03</b>: failed: the calibration diverged (planted by the test)" in table
     assert '<td class="text">SYN01</td><td class="text">done</td>' in table
 
 
@@ -306,7 +247,6 @@ def test_the_figure_draws_back_scaled_values_in_the_reference_bounds(population)
 
 def test_without_a_corridor_fit_the_bounds_are_a_specimens_scaled_back(population):
     from pedopt.population import plots
-    from pedopt.population.layout import read_population
 
     write_population(population)
     manifest = json.loads((population / "population.json").read_text())

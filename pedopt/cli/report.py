@@ -47,7 +47,9 @@ def write_with_injury(
     return write_report(run, out)
 
 
-def write_population(run_dir: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
+def write_population_outputs(
+    run_dir: str | os.PathLike, out: str | os.PathLike | None = None
+) -> Path:
     """Draw a population run's figure, then render its report (the members' own runs are
     read as they are: their reports are ``pedopt report RUN/specimens/ID``)."""
     from pedopt.population.plots import write_population_figure
@@ -71,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{given[0]} applies to one run; {args.run_dir} is a population run, whose "
                 "members record their own corridors and study"
             )
-        print(f"wrote {write_population(args.run_dir, args.out)}")
+        print(f"wrote {write_population_outputs(args.run_dir, args.out)}")
         return 0
     path = write_with_injury(
         args.run_dir, args.out, corridor_dir=args.corridors, study_file=args.study

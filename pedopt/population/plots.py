@@ -97,15 +97,14 @@ def read_tables(pop: Population) -> Tables:
 
 def open_members(pop: Population) -> dict[str, RunData | str]:
     """Each member's run (corridor fit first), or why it cannot be shown."""
-    out: dict[str, RunData | str] = {}
-    for member in pop.members:
-        out[member.id] = _open_member(member)
-    return out
+    entries = {str(s["id"]): s for s in pop.manifest.get("specimens", [])}
+    entries[CORRIDOR_RUN] = pop.manifest.get("corridor_run") or {}
+    return {m.id: _open_member(m, str(entries[m.id].get("reason") or "")) for m in pop.members}
 
 
-def _open_member(member: Member) -> RunData | str:
+def _open_member(member: Member, reason: str) -> RunData | str:
     if not (member.run / SELECTED).is_file():
-        return f"{member.status}: no selected design in {member.run.name}/"
+        return f"{member.status}: {reason or f'no selected design in {member.run.name}/'}"
     try:
         return open_run(member.run)
     except (UserError, FileNotFoundError) as exc:
