@@ -764,13 +764,31 @@ POPULATION_CONFIDENCE = 0.95
 compared with (a conventional choice, not from the paper)."""
 MANIFEST_LABELS = {
     "study": "study",
-    "specimens_dir": "specimen folder",
+    "segment": "segment",
     "specimen_dir": "specimen folder",
+    "corridor_dir": "population corridor folder",
     "basis": "scaling basis",
-    "reference": "reference subject",
-    "measurement_uncertainty": "measurement uncertainty",
+    "scale_rig": "rig scaled too",
+    "profile": "optimiser profile",
+    "seed": "seed",
+    "excluded": "specimens excluded",
+    "notes": "notes",
+    "pedopt": "pedopt (run)",
+    "numerics": "numerics version",
 }
-"""Names of the population manifest's keys in the summary (others are shown as they are)."""
+"""Names of the population manifest's keys in the summary; the reference, the measurement
+uncertainty and the timings get rows of their own, other keys are shown as they are."""
+OWN_ROWS = {
+    "kind",
+    "specimens",
+    "corridor_run",
+    "configurations",
+    "reference",
+    "reference_unit",
+    "reference_source",
+    "measurement_uncertainty",
+    "timings_s",
+}
 IDENTIFIABILITY_SUMMARY = "identifiability_summary.csv"
 
 
@@ -808,13 +826,26 @@ def _link(target: Path, out: Path, text: str) -> str:
 
 def _population_summary(pop: Any, tables: Any) -> str:
     m = pop.manifest
-    skip = {"kind", "specimens", "corridor_run"}
     rows = [[_e(MANIFEST_LABELS[k]), _e(_plain(m[k]))] for k in MANIFEST_LABELS if k in m]
     rows += [
         [_e(k.replace("_", " ")), _e(_plain(v))]
         for k, v in m.items()
-        if k not in skip and k not in MANIFEST_LABELS
+        if k not in OWN_ROWS and k not in MANIFEST_LABELS
     ]
+    if "reference" in m:
+        source = f" ({m['reference_source']})" if m.get("reference_source") else ""
+        unit = f" {m['reference_unit']}" if m.get("reference_unit") else ""
+        rows.append(["reference subject", _e(f"{_plain(m['reference'])}{unit}{source}")])
+    if "measurement_uncertainty" in m:
+        rows.append(
+            [
+                "measurement uncertainty",
+                _e(f"+- {_plain(m['measurement_uncertainty'])} x each curve's peak (its band)"),
+            ]
+        )
+    session = m.get("timings_s", {}).get("this_session_s")
+    if session is not None:
+        rows.append(["calibrations, last session (s)", _f(session, ".1f")])
     statuses: dict[str, int] = {}
     for s in pop.specimens:
         statuses[s.status] = statuses.get(s.status, 0) + 1
@@ -871,7 +902,7 @@ def _population_table(pop: Any, tables: Any, out: Path) -> str:
         + ["f1 (-)"]
         + [f"{c} NRMS (%)" for c in configs]
         + ["ISO 18571 (mean)", "grade"]
-        + [f"{c} injury moment (Nm)" for c in configs]
+        + [f"{c} injury moment (Nm, the specimen's own)" for c in configs]
     )
     return _table(header, rows, text_cols=3)
 
@@ -979,7 +1010,7 @@ def _corridor_against_population(pop: Any, tables: Any, runs: dict[str, Any], ou
     header = [
         "configuration",
         "corridor fit (Nm)",
-        "population mean (Nm)",
+        "population mean (Nm, reference subject)",
         "SD (Nm)",
         "n",
         f"{level} interval of the mean (Nm)",
@@ -988,7 +1019,8 @@ def _corridor_against_population(pop: Any, tables: Any, runs: dict[str, Any], ou
     ]
     parts.append(
         "<p>Is the corridor fit's injury moment the population mean's? Yes when it lies in "
-        f"the {level} interval of the specimens' mean (Student's t, n - 1 degrees of "
+        f"the {level} interval of the specimens' mean, their moments scaled back to the "
+        "reference subject (M / length factor ** 3; Student's t, n - 1 degrees of "
         "freedom).</p>" + _table(header, rows, text_cols=1)
     )
     return "".join(parts)

@@ -142,6 +142,8 @@ def test_the_report_names_every_specimen_and_shows_the_statistics(population, ca
     text = _report(population, capsys)
     assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
     assert 'src="data:image/png;base64,' in _section(text, "Parameters and fits")
+    about = _section(text, "Summary")
+    assert "320.0 mm (stated by the test)" in about and "+- 0.05 x each curve&#x27;s peak" in about
     table = _section(text, "Population")
     for specimen in FACTORS:
         assert f'<td class="text">{specimen}</td>' in table
