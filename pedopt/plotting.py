@@ -998,10 +998,11 @@ def plot_population(
             label=sid if label_each else ("specimens" if k == 0 else None),
             zorder=3,
         )
+    um, us = (np.asarray(mean, float) - lower) / span, np.asarray(sd, float) / span
     ax.errorbar(
         x,
-        (np.asarray(mean, float) - lower) / span,
-        yerr=np.asarray(sd, float) / span,
+        um,
+        yerr=us,
         fmt="_",
         color="k",
         ms=14,
@@ -1010,7 +1011,7 @@ def plot_population(
         label="population mean \u00b1 SD",
         zorder=4,
     )
-    values = [*shown]
+    values = [*shown, um - np.nan_to_num(us), um + np.nan_to_num(us)]  # the bars fit too
     if corridor is not None:
         uc = (np.asarray(corridor, float) - lower) / span
         values.append(uc)

@@ -794,6 +794,8 @@ IDENTIFIABILITY_SUMMARY = "identifiability_summary.csv"
 
 def _plain(value: Any) -> str:
     """A manifest value as text: a table's items as ``key = value``, a list comma-joined."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
     if isinstance(value, dict):
         return ", ".join(f"{k} = {_plain(v)}" for k, v in value.items())
     if isinstance(value, list | tuple):
