@@ -85,7 +85,7 @@ def population(tmp_path_factory) -> dict:
     tmp = tmp_path_factory.mktemp("population")
     for name in ("model.toml", "rig.toml", "study_population.toml"):
         shutil.copy(EXAMPLE / name, tmp / name)
-    _tiny_profile(tmp / "optimise.toml")
+    _tiny_profile(tmp / "optimise.toml", "population")  # the study's own profile
     # specimen B: the known design with every restraint moment 25 % higher
     design = load_toml(EXAMPLE / "known_design.toml")
     stiffer = {k: v * 1.25 if "_moment_" in k else v for k, v in design.items()}
