@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNARGS ?=
 
-.PHONY: venv test test-all docs lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh impact bench clean
+.PHONY: venv test test-all docs lint format optimise-leg optimise-thigh uncertainty-leg uncertainty-thigh identifiability-femur impact bench clean
 
 venv: $(STAMP)
 
@@ -77,6 +77,12 @@ _uncertainty:
 	fi; \
 	resume=""; if [ -f "$$run/uncertainty/config.json" ]; then resume="--resume"; fi; \
 	$(BIN)/python -m pedopt uncertainty "$$run" $$resume $(UNCARGS)
+
+# Which variables one specimen's curve identifies, at one speed and at two: the femur
+# example's synthetic population calibrated per specimen and analysed (about 10 minutes;
+# resumes where it stopped). Writes runs/identifiability-femur/identifiability.md.
+identifiability-femur: $(STAMP)
+	$(BIN)/python tools/population_identifiability.py runs/identifiability-femur --jobs 2
 
 # The calibrated limb struck by the shipped sedan (pedopt impact): the default leg and thigh
 # runs are made first when absent (resumed when a config.toml has no manifest.json yet).

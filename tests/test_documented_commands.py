@@ -871,13 +871,15 @@ HELP_ONLY = {"bench": "a measurement takes minutes (the paper's 20,412-simulatio
 
 
 def exercised(paths: dict[str, Path]) -> set[tuple[str, str]]:
-    """What CASES run, and the README route's commands (test_readme_route.py runs those)."""
+    """What CASES run, and the README routes' commands (test_readme_route.py and
+    test_population.py run those)."""
+    from test_population import HEADING as POPULATION
     from test_readme_route import pedopt_lines
 
     runs: set[tuple[str, str]] = set()
     for case in CASES.values():
         runs |= usage(case.words(_AnyValue(values(paths))))
-    for line in pedopt_lines():
+    for line in pedopt_lines() + pedopt_lines(POPULATION):
         runs |= usage(shlex.split(line)[1:])
     return runs
 

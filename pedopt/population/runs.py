@@ -69,7 +69,7 @@ def label(member_id: str) -> str:
 
 def calibrate_member(task: Task) -> dict[str, Any]:
     """Start, resume or keep one member's run, then its injury moments (runs in a worker)."""
-    from pedopt.injury import injury_moments
+    from pedopt.injury import INJURY_CSV, injury_moments
     from pedopt.optimise.driver import execute, start_run
 
     if task.single_thread:
@@ -98,7 +98,8 @@ def calibrate_member(task: Task) -> dict[str, Any]:
                 execute(run)
             if run.interrupts.requested:
                 raise KeyboardInterrupt
-        injury_moments(run_dir, "selected", corridor_dir=task.corridor_dir)
+        if not (out["kept"] and (run_dir / INJURY_CSV).is_file()):
+            injury_moments(run_dir, "selected", corridor_dir=task.corridor_dir)
     except (KeyboardInterrupt, RunInterrupted):
         raise
     except UserError as exc:
