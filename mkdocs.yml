@@ -43,6 +43,7 @@ nav:
   - The model: model.md
   - Rigs and studies: rigs-and-studies.md
   - Bring your own data: bring-your-own-data.md
+  - Calibrating each specimen: per-specimen.md
   - Optimisation: optimisation.md
   - Injury moments and export: injury-and-export.md
   - Uncertainty: uncertainty.md
