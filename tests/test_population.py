@@ -110,10 +110,12 @@ def test_each_specimen_corridor_is_its_curve_with_the_stated_band(walk: dict) ->
     for sid in ("SYNP01", "SYNP08"):
         curve = pd.read_csv(walk["work"] / "population" / f"{sid}.csv")
         corridor = load_corridor(walk["run"] / "inputs" / sid / "corridors" / "femur_pivot_pad.csv")
-        # the corridor file keeps 10 significant digits
-        np.testing.assert_allclose(
-            corridor.mean, np.interp(corridor.x, curve["x"], curve["y"]), rtol=1e-9, atol=1e-9
-        )
+        # the corridor file keeps 10 significant digits of x and y: 1e-6 of the peak covers
+        # the interpolation at the rounded x (the band is 5e-2 of it)
+        peak = np.abs(curve["y"]).max()
+        expected = np.interp(corridor.x, curve["x"], curve["y"])
+        np.testing.assert_allclose(corridor.mean, expected, rtol=0, atol=1e-6 * peak)
+        assert corridor.x[0] == curve["x"].iloc[0] and corridor.x[-1] == curve["x"].iloc[-1]
         half = (corridor.upper - corridor.lower) / 2
         np.testing.assert_allclose(half, 0.05 * np.abs(corridor.mean).max(), rtol=1e-12)
 

@@ -14,7 +14,6 @@ The figure and the report are the caller's (``pedopt optimise``), which owns the
 
 from __future__ import annotations
 
-import filecmp
 import os
 import shutil
 import time
@@ -67,25 +66,19 @@ class PopulationResult:
 
 
 def _differing(a: Path, b: Path) -> list[str]:
-    """Files that differ between two input folders (relative names)."""
-    cmp = filecmp.dircmp(a, b)
-    out = [str(Path(cmp.left).relative_to(a) / n) for n in cmp.left_only + cmp.right_only]
-    out += [str(Path(cmp.left).relative_to(a) / n) for n in cmp.diff_files + cmp.funny_files]
+    """Files (relative names) that differ between two input folders, or are in one only."""
 
-    def walk(d: filecmp.dircmp) -> None:
-        for sub in d.subdirs.values():
-            rel = Path(sub.left).relative_to(a)
-            out.extend(str(rel / n) for n in sub.left_only + sub.right_only)
-            _, mismatch, errors = filecmp.cmpfiles(
-                sub.left, sub.right, sub.common_files, shallow=False
-            )
-            out.extend(str(rel / n) for n in mismatch + errors)
-            walk(sub)
+    def files(root: Path) -> dict[str, Path]:
+        return {str(p.relative_to(root)): p for p in root.rglob("*") if p.is_file()}
 
-    _, mismatch, errors = filecmp.cmpfiles(a, b, cmp.common_files, shallow=False)
-    out += [n for n in mismatch + errors if n not in out]
-    walk(cmp)
-    return sorted(set(out))
+    left, right = files(a), files(b)
+    return sorted(
+        name
+        for name in left.keys() | right.keys()
+        if name not in left
+        or name not in right
+        or left[name].read_bytes() != right[name].read_bytes()
+    )
 
 
 def _write_inputs(study: Any, options: PopulationOptions, run_dir: Path, resume: bool) -> Plan:
@@ -217,9 +210,11 @@ def run_population(  # noqa: PLR0913 - one keyword per option of `optimise --per
         members.insert(
             0, (CORRIDOR_RUN, Path(study.source_path), study.corridor_dir, run_dir / CORRIDOR_RUN)
         )
-    workers = jobs if scheduler is None else 2
     tasks = runs.make_tasks(
-        members, settings, workers=workers, progress_interval_s=progress_interval_s
+        members,
+        settings,
+        single_thread=scheduler is not None or jobs > 1,
+        progress_interval_s=progress_interval_s,
     )
     runs.say(
         f"{len(plan.specimens)} specimen calibrations"

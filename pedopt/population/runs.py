@@ -126,10 +126,13 @@ def make_tasks(
     members: list[tuple[str, Path, Path, Path]],
     settings: OptimiseSettings,
     *,
-    workers: int,
+    single_thread: bool,
     progress_interval_s: float,
 ) -> list[Task]:
-    """Tasks for (id, study file, corridor folder, run folder) of each member."""
+    """Tasks for (id, study file, corridor folder, run folder) of each member.
+
+    ``single_thread``: the tasks run in worker processes side by side, each with one numba
+    thread (the workers already fill the cores)."""
     return [
         Task(
             id=mid,
@@ -138,7 +141,7 @@ def make_tasks(
             run_dir=os.fspath(run_dir),
             settings=settings,
             progress_interval_s=progress_interval_s,
-            single_thread=workers > 1,
+            single_thread=single_thread,
         )
         for mid, study, corridors, run_dir in members
     ]
