@@ -167,7 +167,9 @@ def test_cut_at_failure_points_and_moment_arm(series, tmp_path: Path, capsys) ->
     text = capsys.readouterr().out
     side = sidecar(out, "femur_ap")
     f = side["build"]["failure"]
-    assert set(f) == {"method", "moment_method", "n", "moment_mean_Nm", "moment_sd_Nm", "points"}
+    keys = {"method", "moment_method", "n", "moment_mean_Nm", "moment_sd_Nm", "points", "option"}
+    assert set(f) == keys
+    assert f["option"] == "drop:30"  # as given: a per-specimen fit re-applies it
     assert f["method"].startswith("drop:30") and "75 mm" in f["moment_method"]
     assert f["n"] == 5 and len(f["points"]) == 5
     for p in f["points"]:

@@ -116,8 +116,8 @@ def test_each_specimen_corridor_is_its_curve_with_the_stated_band(walk: dict) ->
         expected = np.interp(corridor.x, curve["x"], curve["y"])
         np.testing.assert_allclose(corridor.mean, expected, rtol=0, atol=1e-6 * peak)
         assert corridor.x[0] == curve["x"].iloc[0] and corridor.x[-1] == curve["x"].iloc[-1]
-        half = (corridor.upper - corridor.lower) / 2
-        np.testing.assert_allclose(half, 0.05 * np.abs(corridor.mean).max(), rtol=1e-12)
+        half = (corridor.upper - corridor.lower) / 2  # from 10-digit edges
+        np.testing.assert_allclose(half, 0.05 * np.abs(corridor.mean).max(), rtol=1e-8)
 
 
 @pytest.mark.xfail(
