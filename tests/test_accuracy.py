@@ -6,12 +6,11 @@ exceed the stored baseline (tests/data/accuracy_baseline.csv, the previous kerne
 most 0.01 % of peak, and the reference must be at least ten times more accurate than the
 default step.
 
-Where the cases run: ``make test`` (``-m "not slow"``) runs leg_mid_span at 1.5 and 5 m/s,
-four_point at 5 m/s (the case where the reference's margin is smallest) and pivot_pad at
-0.01 m/s, about 15 s; the other 17 cases (every shipped configuration and both
-verification rigs at all three speeds) are marked ``slow`` and run in ``make test-all``.
-After an accepted change of the numerics, regenerate the baseline with
-``tools/accuracy_table.py --write-baseline``.
+Where the cases run: ``make test`` (``-m "not slow"``) runs every case at 1.5 and 5 m/s
+(0.1-0.4 s each) and leg_mid_span and pivot_pad at 0.01 m/s (about 10 s each), about 30 s
+in all; the other five cases at 0.01 m/s are marked ``slow`` and run in ``make test-all``.
+A change of the numerics passes these tests against the old baseline first; once it is
+accepted, ``tools/accuracy_table.py --write-baseline`` makes its errors the new baseline.
 """
 
 from __future__ import annotations
@@ -19,11 +18,17 @@ from __future__ import annotations
 import pytest
 from accuracy import CASES, MARGIN, RULE_PCT, SPEEDS, measure, read_baseline
 
-FAST = {("leg_mid_span", 1.5), ("leg_mid_span", 5.0), ("four_point", 5.0), ("pivot_pad", 0.01)}
-"""The cases make test runs: the paper's speed and the fastest on a shipped configuration,
-the smallest reference margin, and one quasi-static case (the cheapest at 0.01 m/s)."""
+QUASI_STATIC_FAST = {"leg_mid_span", "pivot_pad"}
+"""The 0.01 m/s cases make test runs (a shipped limb and a skinless verification rig); at
+0.01 m/s a case takes about 10 s, the other speeds' under half a second."""
+
+
+def is_fast(case: str, speed: float) -> bool:
+    return speed > 0.1 or case in QUASI_STATIC_FAST
+
+
 ALL = [
-    pytest.param(case, speed, marks=() if (case, speed) in FAST else pytest.mark.slow)
+    pytest.param(case, speed, marks=() if is_fast(case, speed) else pytest.mark.slow)
     for speed in SPEEDS
     for case in CASES
 ]
