@@ -35,7 +35,7 @@ from pedopt.numerics import NUMERICS_VERSION
 from pedopt.sim.rig import Rig
 from pedopt.sim.simulate import output_interval_for, simulate, time_to_travel
 from pedopt.sim.types import DEFAULT_OUTPUT_INTERVAL_S, OK, SimOptions
-from pedopt.study import load_study
+from pedopt.study import Study, load_study
 
 SPEEDS = (0.01, 1.5, 5.0)
 """Ram speeds (m/s) the accuracy rule is held at (issue 24): quasi-static, the paper's
@@ -102,13 +102,12 @@ def _verification_rigs() -> dict[str, tuple]:
 
 
 @cache
-def _study(segment: str):
+def _study(segment: str) -> Study:
     return load_study(segment)
 
 
 def setup(case: str, speed: float) -> tuple[Rig, Characteristics, SimOptions]:
     """The rig, the design and the default-step options of one case at one ram speed."""
-    quasi_static = speed < 0.1
     if case in VERIFICATION:
         _, space, rig = _verification_rigs()[case]
         chars = space.decode(space.midpoint())
@@ -123,7 +122,7 @@ def setup(case: str, speed: float) -> tuple[Rig, Characteristics, SimOptions]:
         rig = study.rigs[case]
         chars = study.space.decode(study.space.table4())
         options = study.sim_options(case, ram_speed=speed, engine="numba")
-    if quasi_static:
+    if speed == SPEEDS[0]:  # quasi-static: as quasi_static_options in test_simulator
         options = dataclasses.replace(
             options,
             travel=QUASI_STATIC_TRAVEL_M,

@@ -24,7 +24,7 @@ QUASI_STATIC_FAST = {"leg_mid_span", "pivot_pad"}
 
 
 def is_fast(case: str, speed: float) -> bool:
-    return speed > 0.1 or case in QUASI_STATIC_FAST
+    return speed != SPEEDS[0] or case in QUASI_STATIC_FAST
 
 
 ALL = [
