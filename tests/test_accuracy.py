@@ -16,7 +16,18 @@ accepted, ``tools/accuracy_table.py --write-baseline`` makes its errors the new 
 from __future__ import annotations
 
 import pytest
-from accuracy import CASES, MARGIN, RULE_PCT, SPEEDS, measure, read_baseline
+from accuracy import (
+    CASES,
+    MARGIN,
+    RULE_PCT,
+    SPEEDS,
+    Accuracy,
+    measure,
+    read_baseline,
+    write_baseline,
+)
+
+from pedopt.numerics import NUMERICS_VERSION
 
 QUASI_STATIC_FAST = {"leg_mid_span", "pivot_pad"}
 """The 0.01 m/s cases make test runs (a shipped limb and a skinless verification rig); at
@@ -39,6 +50,25 @@ def test_baseline_holds_every_case():
     stored = read_baseline()
     assert set(stored) == {(case, speed) for case in CASES for speed in SPEEDS}
     assert all(row["rms_error_pct_of_peak"] >= 0 for row in stored.values())
+
+
+def test_baseline_round_trips(tmp_path):
+    """What --write-baseline writes reads back to the same errors, with its header line."""
+    rows = [
+        Accuracy("leg_mid_span", 1.5, 1e-5, 0.0315227, -0.0123456, 0.0158, 1e-6, 440.0, "Nm"),
+        Accuracy("pivot_pad", 0.01, 1e-5, 1.8e-6, 5.1e-8, 9e-7, 1e-10, 1364.0, "N"),
+    ]
+    path = tmp_path / "baseline.csv"
+    write_baseline(rows, "today", path)
+    header = path.read_text().splitlines()[0]
+    assert header.startswith("# made today") and f"numerics version {NUMERICS_VERSION}" in header
+    stored = read_baseline(path)
+    assert list(stored) == [("leg_mid_span", 1.5), ("pivot_pad", 0.01)]
+    for r in rows:
+        row = stored[(r.case, r.speed)]
+        assert row["dt_s"] == r.dt
+        assert row["rms_error_pct_of_peak"] == pytest.approx(r.rms_pct, rel=1e-5)
+        assert row["peak_error_pct"] == pytest.approx(r.peak_pct, rel=1e-5)
 
 
 @pytest.mark.parametrize(("case", "speed"), ALL)
