@@ -325,7 +325,6 @@ def write_population(  # noqa: PLR0913 - one keyword per input of the synthetic 
     model = load_segment(Path(model_file).stem, model_file)
     space = ParameterSpace(model, None)
     masses, designs = population_designs(space, load_toml(mean_design), population)
-    rng = np.random.default_rng([population.seed, 29])
     out = Path(out_dir)
     folders = {n: out if len(rigs) == 1 else out / n for n in rigs}
     rows, truth = ["specimen,mass_kg,length_mm,sex,age,exclude"], []
@@ -355,6 +354,9 @@ def write_population(  # noqa: PLR0913 - one keyword per input of the synthetic 
                 )
                 grid = np.linspace(cx[0], cx[-1], population.points)
                 peak = float(np.max(np.abs(cy)))
+                # one stream per specimen and configuration: a curve's noise does not depend
+                # on which other configurations are made with it
+                rng = np.random.default_rng([population.seed, 29, i, list(rigs).index(name)])
                 yy = np.interp(grid, cx, cy) + population.noise * peak * rng.standard_normal(
                     grid.size
                 )

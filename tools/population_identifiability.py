@@ -32,7 +32,17 @@ BUILD = [
     "--failure-moment", "450", "--bottoming-out-mm", "0", "--synthetic",
     "--citation", "synthetic population of make_population.py",
 ]  # fmt: skip
-ANALYSIS = ["--profile", "quick", "--seeds", "1", "--corridor-scatter", "none"]
+ANALYSIS = [
+    "--profile",
+    "quick",
+    "--seeds",
+    "1",
+    "--corridor-scatter",
+    "none",
+    "--sobol-n-base",
+    "16",
+]
+"""The README walk's analysis options: its one-speed table is the walk's run."""
 
 
 def _run(words: list[str], cwd: Path) -> None:

@@ -74,7 +74,11 @@ class Plan:
 def _folders(study: Study, specimen_dir: Path) -> dict[str, Path]:
     names = study.configurations
     if not specimen_dir.is_dir():
-        raise UserError(f"--per-specimen {specimen_dir}: no such folder")
+        what = "a file, not a folder" if specimen_dir.exists() else "no such folder"
+        raise UserError(
+            f"--per-specimen {specimen_dir}: {what}; expected the folder `corridors build` "
+            "reads (curves and metadata.csv)"
+        )
     if len(names) == 1:
         return {names[0]: specimen_dir}
     out = {n: specimen_dir / n for n in names}
