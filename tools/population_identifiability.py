@@ -56,7 +56,7 @@ def _population(work: Path, study: str, specimens: str, out: str, jobs: int) -> 
     if not (run / "population.csv").is_file():
         resume = ["--resume", str(run)] if (run / "population.json").is_file() else []
         _run(
-            ["pedopt", "optimise", "--study", study, "--corridors", "corridors",
+            ["pedopt", "optimise", "--study", study, "--corridors", "corridors_population",
              "--per-specimen", specimens, "--measurement-uncertainty", "0.05",
              "--jobs", str(jobs), "--progress-interval", "60",
              *(resume or ["--out", str(run)])],
@@ -109,11 +109,12 @@ def main() -> int:
     if not (work / "population" / "femur_pivot_pad" / "metadata.csv").is_file():
         _run([sys.executable, "make_population.py", "population", "--fast"], work)
     for name, speed in SPEEDS.items():
-        if not (work / "corridors" / f"{name}.csv").is_file():
+        # its own folder: the example's corridors/ holds another corridor of the same name
+        if not (work / "corridors_population" / f"{name}.csv").is_file():
             _run(
                 ["pedopt", "corridors", "build", "--specimens", f"population/{name}",
                  "--configuration", name, "--ram-speed-m-s", str(speed), *BUILD,
-                 "--out-dir", "corridors"],
+                 "--out-dir", "corridors_population"],
                 work,
             )  # fmt: skip
     one = _population(
