@@ -123,9 +123,9 @@ def test_each_specimen_corridor_is_its_curve_with_the_stated_band(walk: dict) ->
 @pytest.mark.xfail(
     strict=True,
     reason="measured miss (docs/per-specimen.md): the analysis's verdict is local. A specimen's "
-    "selected design and its true design fit equally well (f1 0.40 % both, the noise floor), "
-    "in different basins: the mirror-symmetric mid-span test lets j2 and j3 trade. "
-    "j2_stiffness_1, identified by 7 of 8 specimens, comes out 28 % above the truth's mean.",
+    "selected design and its true design fit equally well (f1 0.40 % both) in different "
+    "basins: the mid-span test is mirror-symmetric, so j1 trades with j4 and j2 with j3. "
+    "j1_stiffness_1, identified by 5 of 8 specimens, comes out 19 % above the truth's mean.",
 )
 def test_the_population_mean_of_identified_variables_is_the_truth(walk: dict) -> None:
     ident = pd.read_csv(walk["run"] / "identifiability_summary.csv")
