@@ -609,6 +609,28 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_population_report.py::test_a_failed_specimen_still_renders_and_says_so",),
         "a specimen whose calibration failed silently left out of the population report",
     ),
+    # ---- issue 23: per-specimen calibration (pedopt/population)
+    Mutation(
+        "population_size_unchecked",
+        "pedopt/population/inputs.py",
+        "            subject_scale(study.model, **size)\n",
+        "            pass\n",
+        (
+            "tests/test_population_inputs.py::"
+            "test_a_mass_in_grams_is_refused_before_anything_is_written",
+        ),
+        "a specimen's mass in grams is found only after other specimens' inputs are written",
+    ),
+    Mutation(
+        "population_band_from_mean_not_peak",
+        "pedopt/population/inputs.py",
+        "    half = uncertainty * float(np.max(np.abs(gy)))\n",
+        "    half = uncertainty * float(np.mean(np.abs(gy)))\n",
+        (
+            "tests/test_population.py::test_each_specimen_corridor_is_its_curve_with_the_stated_band",
+        ),
+        "the specimen's band taken from its mean instead of its peak",
+    ),
 )
 
 
