@@ -7,8 +7,8 @@ most 0.01 % of peak, and the reference must be at least ten times more accurate 
 default step.
 
 Where the cases run: ``make test`` (``-m "not slow"``) runs every case at 1.5 and 5 m/s
-(0.1-0.4 s each) and leg_mid_span and pivot_pad at 0.01 m/s (about 10 s each), about 30 s
-in all; the other five cases at 0.01 m/s are marked ``slow`` and run in ``make test-all``.
+(0.1-0.4 s each) and pivot_pad at 0.01 m/s (about 10 s), about 20 s in all; the other six
+cases at 0.01 m/s are marked ``slow`` and run in ``make test-all``.
 A change of the numerics passes these tests against the old baseline first; once it is
 accepted, ``tools/accuracy_table.py --write-baseline`` makes its errors the new baseline.
 """
@@ -29,9 +29,11 @@ from accuracy import (
 
 from pedopt.numerics import NUMERICS_VERSION
 
-QUASI_STATIC_FAST = {"leg_mid_span", "pivot_pad"}
-"""The 0.01 m/s cases make test runs (a shipped limb and a skinless verification rig); at
-0.01 m/s a case takes about 10 s, the other speeds' under half a second."""
+QUASI_STATIC_FAST = {"pivot_pad"}
+"""The 0.01 m/s case make test runs: a skinless verification rig that bends within the
+quasi-static cases' 10 mm of travel (the shipped limbs' skin is still indenting there, and
+leg_mid_span took 57 s in a clean-clone run, so it is in the slow tier); at 0.01 m/s a case
+takes 10 s or more, the other speeds' under half a second."""
 
 
 def is_fast(case: str, speed: float) -> bool:
