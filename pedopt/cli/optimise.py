@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 from pedopt.cli import add_study_arguments, study_target
 from pedopt.cli.common import (
     announce_compile,
+    positive_float,
     positive_int,
     scheduler_argument,
     shown,
@@ -160,14 +161,14 @@ def register(parser: argparse.ArgumentParser) -> None:
     reference = population.add_mutually_exclusive_group()
     reference.add_argument(
         "--reference-mass-kg",
-        type=_positive,
+        type=positive_float,
         metavar="KG",
         help="the reference subject's mass the model represents (default: the population "
         "corridor's [build.reference], else the model's total mass)",
     )
     reference.add_argument(
         "--reference-length-mm",
-        type=_positive,
+        type=positive_float,
         metavar="MM",
         help="the reference subject's length (default: the corridor's, else the model's)",
     )
@@ -192,16 +193,6 @@ def _fraction(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number (e.g. 0.05 or 5%)") from None
     if not (math.isfinite(value) and 0 < value < 1):
         raise argparse.ArgumentTypeError(f"{text}: expected a fraction in (0, 1), e.g. 0.05")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text}: expected a number > 0")
     return value
 
 

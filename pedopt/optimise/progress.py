@@ -44,7 +44,8 @@ class Progress:
     ``always`` (plain lines every ``interval_s``, even on a terminal: for recorded
     sessions, where a rewritten line garbles the log) or ``never``. ``False`` means
     ``never``. Plain lines are written when a DOE batch or a generation ends, the
-    first one at once.
+    first one at once. ``label`` names what the lines are about after ``pedopt:`` (one
+    member of a population run, say), so several runs can share one stream.
     """
 
     def __init__(
@@ -53,6 +54,7 @@ class Progress:
         interval_s: float = PROGRESS_INTERVAL_S,
         stream: IO[str] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        label: str = "",
     ) -> None:
         if mode is False:
             mode = "never"
@@ -66,6 +68,7 @@ class Progress:
         self._clock = clock
         self._last: float | None = None
         self._live_open = False
+        self._prefix = f"pedopt: {label}: " if label else "pedopt: "
 
     @property
     def stream(self) -> IO[str]:
@@ -90,14 +93,15 @@ class Progress:
             now = self._clock()
             if self._last is None or now - self._last >= self.interval_s:
                 self._last = now
-                print(plain_line(status), file=self.stream, flush=True)
+                line = plain_line(status).removeprefix("pedopt: ")
+                print(f"{self._prefix}{line}", file=self.stream, flush=True)
 
     def note(self, text: str) -> None:
         """One line saying what a long step without progress of its own is doing."""
         if self.style == "off":
             return
         self.close()
-        print(f"pedopt: {text}", file=self.stream, flush=True)
+        print(f"{self._prefix}{text}", file=self.stream, flush=True)
 
     def close(self) -> None:
         """End the live line, so that what follows starts on a line of its own."""

@@ -193,7 +193,7 @@ def specimen_corridor(
     gx, gy = _resampled(x, y, specimen, template.name)
     half = uncertainty * float(np.max(np.abs(gy)))
     lam3 = length_factor**3
-    failure = failure_moment_Nm if failure_moment_Nm is not None else None
+    failure = failure_moment_Nm
     return Corridor(
         name=template.name,
         segment=template.segment,
@@ -331,12 +331,11 @@ def plan_inputs(  # noqa: PLR0913 - one keyword per option of --per-specimen
     ref, ref_source = _reference(study, basis, reference, model_path)
     where = folders[study.configurations[0]]
     subjects = {sid: _subject(first[sid], basis, where) for sid in included}
-    column = "mass_kg" if basis == "mass" else "length_mm"
+    column = "mass_kg" if basis == "mass" else "length_mm"  # also scale_model's keyword
+    sizes = {sid: {column: subjects[sid], f"reference_{column}": ref} for sid in included}
     for sid in included:  # every specimen's size checked before anything is written
-        size: dict[str, Any] = {"mass_kg" if basis == "mass" else "length_mm": subjects[sid]}
-        size["reference_mass_kg" if basis == "mass" else "reference_length_mm"] = ref
         try:
-            subject_scale(study.model, **size)
+            subject_scale(study.model, **sizes[sid])
         except UserError as exc:
             raise UserError(
                 f"specimen {sid} ({where / 'metadata.csv'}, {column} {subjects[sid]:g}): "
@@ -361,9 +360,7 @@ def plan_inputs(  # noqa: PLR0913 - one keyword per option of --per-specimen
         folder = out / sid
         specimen = first[sid]
         subject = {"id": sid, **{k: v for k, v in specimen.metadata.items() if v != ""}}
-        kwargs: dict[str, Any] = {"mass_kg" if basis == "mass" else "length_mm": subjects[sid]}
-        kwargs["reference_mass_kg" if basis == "mass" else "reference_length_mm"] = ref
-        scale = scale_model(model_path, folder / "model.toml", subject=subject, **kwargs)
+        scale = scale_model(model_path, folder / "model.toml", subject=subject, **sizes[sid])
         rigs = {}
         for name in study.configurations:
             source = Path(study.rigs[name].spec.source_path).resolve()

@@ -200,10 +200,9 @@ def run_population(  # noqa: PLR0913 - one keyword per option of `optimise --per
     plan = _write_inputs(study, options, run_dir, resume)
     manifest = _manifest(study, options, plan, settings, study.corridor_dir)
     if resume:
-        old = read_population(run_dir).manifest
+        before = {m.id: m.status for m in read_population(run_dir).specimens}
         for entry in manifest["specimens"]:
-            before = {s["id"]: s for s in old["specimens"]}.get(entry["id"], {})
-            entry["status"] = before.get("status", runs.PENDING)
+            entry["status"] = before.get(entry["id"], runs.PENDING)
     atomic_write_json(run_dir / MANIFEST, manifest)
     members = [(s.id, s.study, s.corridors, run_dir / SPECIMENS / s.id) for s in plan.specimens]
     if options.corridor_fit:

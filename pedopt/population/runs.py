@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from pedopt.errors import RunInterrupted, UserError
-from pedopt.optimise.progress import Progress, Status, plain_line
+from pedopt.optimise.progress import Progress
 from pedopt.optimise.settings import OptimiseSettings
 from pedopt.parallel import open_backend
 from pedopt.rundir import is_finished, is_run_dir
@@ -39,27 +39,6 @@ class Task:
     settings: OptimiseSettings
     progress_interval_s: float
     single_thread: bool
-
-
-class MemberProgress(Progress):
-    """The driver's progress lines with the member named in front (``specimen SYN03: ...``)."""
-
-    def __init__(self, label: str, interval_s: float) -> None:
-        super().__init__("never" if interval_s < 0 else "always", max(interval_s, 0.0))
-        self.label = label
-
-    def update(self, status: Status) -> None:
-        if self.style == "off":
-            return
-        now = self._clock()
-        if self._last is None or now - self._last >= self.interval_s:
-            self._last = now
-            line = plain_line(status).removeprefix("pedopt: ")
-            print(f"pedopt: {self.label}: {line}", file=self.stream, flush=True)
-
-    def note(self, text: str) -> None:
-        if self.style != "off":
-            print(f"pedopt: {self.label}: {text}", file=self.stream, flush=True)
 
 
 def label(member_id: str) -> str:
@@ -92,7 +71,11 @@ def calibrate_member(task: Task) -> dict[str, Any]:
                 out_dir=None if is_run_dir(run_dir) else run_dir,
                 resume=run_dir if is_run_dir(run_dir) else None,
                 corridor_dir=task.corridor_dir,
-                progress=MemberProgress(label(task.id), task.progress_interval_s),
+                progress=Progress(
+                    "never" if task.progress_interval_s < 0 else "always",
+                    max(task.progress_interval_s, 0.0),
+                    label=label(task.id),
+                ),
             )
             if not run.finished:
                 execute(run)
@@ -156,7 +139,6 @@ __all__ = [
     "DONE",
     "FAILED",
     "PENDING",
-    "MemberProgress",
     "Task",
     "calibrate_all",
     "calibrate_member",
