@@ -613,7 +613,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "population_size_unchecked",
         "pedopt/population/inputs.py",
-        "            subject_scale(study.model, **size)\n",
+        "            subject_scale(study.model, **sizes[sid])\n",
         "            pass\n",
         (
             "tests/test_population_inputs.py::"
