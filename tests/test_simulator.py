@@ -96,19 +96,33 @@ def stiff(chars: Characteristics, factor: float = 1e9) -> Characteristics:
     return dataclasses.replace(chars, restraint_angle=chars.restraint_angle / factor)
 
 
-def max_rel_diff(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest |a - b| relative to max |a|, per design (leading axis), same NaNs in both."""
+def max_rel_diff(a: np.ndarray, b: np.ndarray, floor: np.ndarray | None = None) -> float:
+    """Largest |a - b| relative to max |a|, per design (leading axis), same NaNs in both.
+
+    ``floor`` (per design) is the least scale: a signal that is only rounding, such as the
+    joints' damping at rest (the implicit damping's slope times accelerations of 1e-13),
+    is measured against the size of what it rounds in, not against itself.
+    """
     a, b = np.asarray(a, float), np.asarray(b, float)
     assert a.shape == b.shape
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
     worst = 0.0
-    for row_a, row_b in zip(a.reshape(a.shape[0], -1), b.reshape(b.shape[0], -1), strict=True):
+    rows = zip(a.reshape(a.shape[0], -1), b.reshape(b.shape[0], -1), strict=True)
+    for i, (row_a, row_b) in enumerate(rows):
         if not np.isfinite(row_a).any():
             continue
         scale = np.nanmax(np.abs(row_a))
+        if floor is not None:
+            scale = max(scale, floor[i])
         diff = np.nanmax(np.abs(row_a - row_b))
         worst = max(worst, float(diff / scale) if scale > 0 else float(diff))
     return worst
+
+
+def peaks(a: np.ndarray) -> np.ndarray:
+    """Each design's largest |value| (0 for a design with no samples)."""
+    flat = np.asarray(a, float).reshape(a.shape[0], -1)
+    return np.array([np.nanmax(np.abs(r)) if np.isfinite(r).any() else 0.0 for r in flat])
 
 
 def assert_results_equal(ref: SimulationResult, other: SimulationResult, rtol: float) -> float:
@@ -116,8 +130,16 @@ def assert_results_equal(ref: SimulationResult, other: SimulationResult, rtol: f
     np.testing.assert_array_equal(ref.status, other.status)
     np.testing.assert_array_equal(ref.time, other.time)
     worst = 0.0
+    # signals that are only rounding in some designs, measured against a millionth of
+    # the larger quantity they are part of: the joints' damping where a design never
+    # moves (one that diverges at its first step; 1e-13 Nm against 1 Nm of elastic
+    # torque), the axial force of rolling rollers (4e-4 N against the support force)
+    floors = {
+        "damping": 1e-6 * peaks(ref.elastic),
+        "axial_force": 1e-6 * peaks(ref.support_force),
+    }
     for f in FIELDS:
-        d = max_rel_diff(getattr(ref, f), getattr(other, f))
+        d = max_rel_diff(getattr(ref, f), getattr(other, f), floors.get(f))
         assert d <= rtol, (f, d)
         worst = max(worst, d)
     for key, val in ref.stop.items():
@@ -786,8 +808,10 @@ def test_pathological_designs_are_contained(engine):
 
 
 def test_too_large_a_step_is_flagged_not_raised():
+    # the implicit joint damping keeps real designs stable at 1 ms (inaccurate, not
+    # diverging), so the restraints are made too stiff for an explicit elastic step
     _, space = shipped("leg")
-    chars = space.decode(np.vstack([space.table4(), space.upper]))
+    chars = stiff(space.decode(np.vstack([space.table4(), space.upper])), 1e3)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         res = simulate(

@@ -142,6 +142,15 @@ def damping_torque(rate, c, rate_limit, exponent):
 
 
 @_jitable
+def damping_slope(rate, c, rate_limit, exponent):
+    """d(:func:`damping_torque`)/d(rate): ``c`` up to the knee, the power law's slope above."""
+    # arithmetic, not np.where, so that numba compiles it for scalars; rate_limit = inf
+    # gives (0 -> 1) ** (e - 1) = 1 and the linear slope
+    above = np.abs(rate) > rate_limit
+    power = exponent * np.maximum(np.abs(rate) / rate_limit, 1.0) ** (exponent - 1.0)
+    return c * (1.0 + above * (power - 1.0))
+
+
 def restraint_torque(phi, phi_rate, xs, slopes, n, c, rate_limit, exponent):
     """Cardan restraint torque ``f_el(phi) + f_damp(phi_rate)`` (elastic, damping).
 

@@ -35,6 +35,8 @@ from pedopt.sim.kernel_chain import (
     _generalised_forces,
     _kinematics,
     _mass_matrix,
+    _damping_implicit,
+    _damping_midpoint,
     _restraints,
     _solve,
     _stored_energy,
@@ -411,10 +413,13 @@ def _block(
     mm = np.zeros((d, d, W))
     lf = np.empty((d, d, W))
     gen = np.empty((d, W))
-    acc = np.empty((d, W))
+    acc = np.zeros((d, W))
+    ve = np.zeros((d, W))
+    half = 0.5 * dt
     phi = np.empty((nj, W))
     el = np.empty((nj, W))
     dm = np.empty((nj, W))
+    ct = np.empty((nj, W))
     s_r = np.empty((2, 2, W))
     s_lw = np.empty((2, W))
     s_fric = np.empty((2, W))
@@ -461,15 +466,19 @@ def _block(
         t = step * dt
         ram_v = velocity[step]
         record = step % every == 0
+        # the velocities at the step's time: v is the half step before it
+        for j in range(d):
+            for w in range(W):
+                ve[j, w] = v[j, w] + half * acc[j, w]
         for w in range(W):
             ram_w[w] = lane_ram0[w] + travel[step]
             fw[F_RAM_W * W + w] = ram_w[w]
         # ---------------------------------------------------------- kinematics
-        _kinematics(q, v, cs, sn, links, parent, pv, rcg, link_local, cg_local, W)
+        _kinematics(q, ve, cs, sn, links, parent, pv, rcg, link_local, cg_local, W)
         # ---------------------------------------------------------- mass matrix
         _mass_matrix(mm, m, tail, diag, mtot, rcg, links, W)
         # ---------------------------------------------------------- inertia, gravity
-        _body_loads(bf, bt, wsum, m, v, links, rcg, parent, gravity, sa, sb, sc, W)
+        _body_loads(bf, bt, wsum, m, ve, links, rcg, parent, gravity, sa, sb, sc, W)
         # ---------------------------------------------------------- the facet window
         if _window_moved(step, q, parent, ram_w, active, ref, ref_ram, reach, W):
             _window(
@@ -491,7 +500,7 @@ def _block(
         # ---------------------------------------------------------- facet contact
         _contact_start(fw, touched, ram_force, axial_force, W)
         for b in range(nb):
-            _load_body(fw, b, cs, sn, parent, pv, v, W)
+            _load_body(fw, b, cs, sn, parent, pv, ve, W)
             lo = win[b, 0]
             hi = win[b, 1]
             if hi > lo:
@@ -525,7 +534,7 @@ def _block(
             sn,
             parent,
             pv,
-            v,
+            ve,
             grip_body,
             grip_local,
             lane_grip0,
@@ -546,7 +555,7 @@ def _block(
             sn,
             parent,
             pv,
-            v,
+            ve,
             support_body,
             support_local,
             nose_u,
@@ -590,6 +599,7 @@ def _block(
             lane_limit,
             linear,
             rate_exp,
+            ct,
             sa,
             sb,
             sc,
@@ -597,9 +607,11 @@ def _block(
             W,
         )
         if record:
-            _stored_energy(mm, v, phi, lane_rx, lane_ry, kin, restraint_e, W)
+            _stored_energy(mm, ve, phi, lane_rx, lane_ry, kin, restraint_e, W)
         # ---------------------------------------------------------- solve
+        _damping_implicit(mm, ct, half, W)
         _solve(mm, lf, gen, acc, sa, W)
+        _damping_midpoint(dm, ct, acc, half, W)
         # ---------------------------------------------------------- measurements
         if step == 0 and tare:
             for w in range(W):

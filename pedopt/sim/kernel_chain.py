@@ -14,6 +14,7 @@ import numpy as np
 
 from pedopt.sim.jitcache import ensure_fresh_cache
 from pedopt.sim.kernel_common import (
+    _damping_slope,
     _damping_torque,
     _energy_extension,
     _energy_segment,
@@ -83,6 +84,8 @@ def _mass_matrix(mm, m, tail, diag, mtot, rcg, links, W):
     for w in range(W):
         mm[0, 0, w] = mtot
         mm[1, 1, w] = mtot
+        # a structural zero that _damping_implicit writes: cleared for the kinetic energy
+        mm[2, 3, w] = mm[3, 2, w] = 0.0
     for j in range(nb):
         if 1 <= j <= nb - 2:
             for w in range(W):
@@ -184,13 +187,16 @@ def _restraints(
     lane_limit,
     linear,
     rate_exp,
+    ct,
     sa,
     sb,
     sc,
     sx,
     W,
 ):
-    """Each joint's elastic and damping torque, added to the generalised forces."""
+    """Each joint's elastic torque, and its damping torque at the half step's rate
+    (``v``, the velocities of the half step before), added to the generalised forces;
+    ``ct`` gets the damping's slope for the implicit midpoint (:func:`_damping_implicit`)."""
     nj = phi.shape[0]
     K = lane_rx.shape[1]
     for k in range(nj):
@@ -212,13 +218,43 @@ def _restraints(
             for w in range(W):
                 rate = v[3 + k, w] - v[2 + k, w]
                 dm[k, w] = _damping_torque(rate, lane_damping[k, w], lane_limit[k, w], 0.0)
+                ct[k, w] = lane_damping[k, w]
         else:
             for w in range(W):
                 rate = v[3 + k, w] - v[2 + k, w]
                 dm[k, w] = _damping_torque(rate, lane_damping[k, w], lane_limit[k, w], rate_exp)
+                ct[k, w] = _damping_slope(rate, lane_damping[k, w], lane_limit[k, w], rate_exp)
         for w in range(W):
             gen[2 + k, w] += el[k, w] + dm[k, w]
             gen[3 + k, w] -= el[k, w] + dm[k, w]
+
+
+@_inline
+def _damping_implicit(mm, ct, h, W):
+    """Add h times the joints' damping slopes to the mass matrix (implicit midpoint).
+
+    The damping torque at the step's time is that at the mean of the half steps'
+    rates, D(rate) + D'(rate) h (a[3 + k] - a[2 + k]) with h = dt / 2: moved to the left
+    of M a = gen, it adds h D' to the two joint coordinates' block. Unconditionally
+    stable in the damping, and second order with the staggered velocities.
+    """
+    nj = ct.shape[0]
+    for k in range(nj):
+        for w in range(W):
+            hc = h * ct[k, w]
+            mm[2 + k, 2 + k, w] += hc
+            mm[3 + k, 3 + k, w] += hc
+            mm[2 + k, 3 + k, w] -= hc
+            mm[3 + k, 2 + k, w] -= hc
+
+
+@_inline
+def _damping_midpoint(dm, ct, acc, h, W):
+    """The damping torques at the step's time, from the solved accelerations."""
+    nj = dm.shape[0]
+    for k in range(nj):
+        for w in range(W):
+            dm[k, w] += ct[k, w] * h * (acc[3 + k, w] - acc[2 + k, w])
 
 
 @_jit

@@ -53,9 +53,10 @@ class State:
     """Batch state: coordinates and velocities (N, 2 + B), step index, accumulated work."""
 
     q: np.ndarray
-    v: np.ndarray
+    v: np.ndarray  # the half step before the state's time (staggered, as leapfrog's)
     k: int
     work: np.ndarray  # (N, WORK_SIZE) J: ram work, then the four dissipations (WORK_*)
+    acc: np.ndarray  # the previous step's accelerations, for the velocities at time k
 
 
 def rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -272,11 +273,21 @@ def _supports(p: Problem, ps: Pose, pv, v, body_force, body_torque):
     }
 
 
-def evaluate(p: Problem, q: np.ndarray, v: np.ndarray, k: int) -> dict[str, np.ndarray]:
-    """Accelerations and every measured quantity at step k, state (q, v)."""
+def evaluate(
+    p: Problem, q: np.ndarray, v_half: np.ndarray, k: int, acc_prev: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """Accelerations and every measured quantity at step k.
+
+    ``v_half`` is the velocity of the half step before (what the step carries), and the
+    velocity forces see is it plus half a step of the previous accelerations
+    (second order). The joints' damping is the exception: it is implicit midpoint, the
+    mean of the two half steps' rates, through its slope on the mass matrix's left side.
+    """
     rig = p.rig
     m = rig.body_mass
     n, nb = q.shape[0], q.shape[1] - 2
+    h = 0.5 * p.options.dt
+    v = v_half if acc_prev is None else v_half + h * acc_prev
     ps = pose(q, p.link_local)
     pv = parent_velocity(v, ps)
     th_dot = v[:, 2:]
@@ -304,11 +315,11 @@ def evaluate(p: Problem, q: np.ndarray, v: np.ndarray, k: int) -> dict[str, np.n
     support = _supports(p, ps, pv, v, body_force, body_torque)
 
     phi = q[:, 3:] - q[:, 2:-1]
-    phi_dot = v[:, 3:] - v[:, 2:-1]
+    rate = v_half[:, 3:] - v_half[:, 2:-1]
     K = p.r_xs.shape[2]
     elastic, damping = forces.restraint_torque(
         phi,
-        phi_dot,
+        rate,
         np.moveaxis(p.r_xs, 2, 0),
         np.moveaxis(p.r_slopes, 2, 0),
         K,
@@ -320,11 +331,17 @@ def evaluate(p: Problem, q: np.ndarray, v: np.ndarray, k: int) -> dict[str, np.n
     gen = generalised(p, ps, body_force, body_torque)
     gen[:, 2:-1] += total
     gen[:, 3:] -= total
-    acc = np.linalg.solve(mm, gen[..., None])[..., 0]
+    acc = np.linalg.solve(mm + h * damping_matrix(p, rate), gen[..., None])[..., 0]
+    # the damping at the step's time: D(rate) + D'(rate) h (the rate's acceleration)
+    damping = damping + forces.damping_slope(
+        rate, p.damping, p.rate_limit, p.options.rate_exponent
+    ) * h * (acc[:, 3:] - acc[:, 2:-1])
+    phi_dot = v[:, 3:] - v[:, 2:-1]
     arm = np.abs(rig.nose_u[[0, -1]][None, :] - support["axle"][..., 0])
     cg_w = ps.parent[..., 1] + rcg[..., 1]
     return {
         "acc": acc,
+        "velocity": v,
         "mass_matrix": mm,
         "phi": phi,
         "phi_dot": phi_dot,
@@ -337,6 +354,20 @@ def evaluate(p: Problem, q: np.ndarray, v: np.ndarray, k: int) -> dict[str, np.n
         **contact,
         **support,
     }
+
+
+def damping_matrix(p: Problem, rate: np.ndarray) -> np.ndarray:
+    """(N, 2 + B, 2 + B): the joints' damping slopes on their two angle coordinates."""
+    slope = forces.damping_slope(rate, p.damping, p.rate_limit, p.options.rate_exponent)
+    n, nj = slope.shape
+    out = np.zeros((n, nj + 3, nj + 3))
+    for k in range(nj):
+        i, j = 2 + k, 3 + k
+        out[:, i, i] += slope[:, k]
+        out[:, j, j] += slope[:, k]
+        out[:, i, j] -= slope[:, k]
+        out[:, j, i] -= slope[:, k]
+    return out
 
 
 def dissipation_power(p: Problem, f: dict[str, np.ndarray], v_next: np.ndarray) -> np.ndarray:
@@ -371,13 +402,14 @@ def dissipation_power(p: Problem, f: dict[str, np.ndarray], v_next: np.ndarray) 
 
 
 def step(p: Problem, s: State) -> tuple[State, dict[str, np.ndarray]]:
-    """One semi-implicit Euler step: the next state, and the evaluation it used."""
-    f = evaluate(p, s.q, s.v, s.k)
+    """One leapfrog step (semi-implicit Euler on staggered velocities): the next state,
+    and the evaluation it used."""
+    f = evaluate(p, s.q, s.v, s.k, s.acc)
     dt = p.options.dt
     v1 = s.v + dt * f["acc"]
     q1 = s.q + dt * v1
     work = s.work + dt * dissipation_power(p, f, v1)
-    return State(q1, v1, s.k + 1, work), f
+    return State(q1, v1, s.k + 1, work, f["acc"]), f
 
 
 def _stored_energies(p: Problem, f: dict[str, np.ndarray], v: np.ndarray) -> np.ndarray:
@@ -405,7 +437,8 @@ def _run(p: Problem, res: SimulationResult) -> SimulationResult:
     o = p.options
     n = p.n_designs
     dt = o.dt
-    state = State(p.q0.copy(), np.zeros_like(p.q0), 0, np.zeros((n, WORK_SIZE)))
+    zero = np.zeros_like(p.q0)
+    state = State(p.q0.copy(), zero, 0, np.zeros((n, WORK_SIZE)), zero)
     active = np.ones(n, dtype=bool)
     prev_moment = np.full(n, -np.inf)
     prev_total = prev_elastic = np.zeros((n, p.n_bodies - 1))
@@ -419,7 +452,7 @@ def _run(p: Problem, res: SimulationResult) -> SimulationResult:
         moment = segment_moment(reaction, f["arm"], p.moment_support)
         record = k % p.record_every == 0
         if record:  # stored energies are only reported at recorded samples
-            stored = _stored_energies(p, f, state.v)
+            stored = _stored_energies(p, f, f["velocity"])
         if e0 is None:
             e0, cg_w0 = stored, f["cg_w"]
 
@@ -489,5 +522,6 @@ def _run(p: Problem, res: SimulationResult) -> SimulationResult:
             np.where(keep, v1, state.v),
             new.k,
             np.where(keep, new.work, state.work),
+            np.where(keep, new.acc, state.acc),
         )
     return res
