@@ -13,12 +13,15 @@ from __future__ import annotations
 
 from typing import Any
 
-NUMERICS_VERSION = 2
+NUMERICS_VERSION = 3
 NUMERICS_CHANGES: dict[int, str] = {
     1: "the first recorded numerics (runs made before the version was recorded)",
     2: "the CFC filter treats the channel as at rest at its first value before the record "
     "(SAE J211 pre-time-zero data) instead of scipy's 9-sample odd padding; an output "
     "interval of at least 200 samples over the corridor",
+    3: "a second-order step (leapfrog: forces see the velocity at the step's time, the "
+    'joints\' damping is implicit midpoint) and dt = "auto" (at most 50 um of impactor '
+    "travel and 5e-5 s a step; 3.33e-5 s at 1.5 m/s)",
 }
 """What each version changed, in one line (shown when a run of another version is met)."""
 

@@ -33,6 +33,7 @@ from pedopt.errors import UserError
 from pedopt.injury import CRITERION, PAPER_SOURCE, read_injury
 from pedopt.io import atomic_write_text
 from pedopt.rundir import PARETO, REPORT, RunData, open_run
+from pedopt.sim.simulate import AUTO_MAX_STEP_S, AUTO_TRAVEL_PER_STEP_M
 from pedopt.sim.types import STATUS_NAMES
 from pedopt.uncertainty import files as uncertainty_files
 from pedopt.uncertainty.spread import interval_text
@@ -61,6 +62,16 @@ img { max-width: 100%; border: 1px solid #ddd; }
 .warning strong { color: #c00; font-size: 1.15em; }
 .note { color: #555; font-size: 0.9em; } .missing { color: #a00; font-style: italic; }
 """
+
+
+def _step_text(dt: float | str) -> str:
+    """A run's time step as its settings give it ("auto": it follows the impactor's speed)."""
+    if dt == "auto":
+        return (
+            f"auto (at most {AUTO_TRAVEL_PER_STEP_M * 1e6:g} um of impactor travel and "
+            f"{AUTO_MAX_STEP_S:g} s a step)"
+        )
+    return f"{dt:g} s"
 
 
 def _e(value: Any) -> str:
@@ -142,7 +153,7 @@ def _summary(run: RunData) -> str:
         ],
         ["generations", _e(m.get("generations", "?"))],
         ["stop reason", _e(m.get("stop_reason", "?"))],
-        ["time step / output interval", f"{s.dt_s:g} s / {s.output_interval_s:g} s"],
+        ["time step / output interval", f"{_step_text(s.dt_s)} / {s.output_interval_s:g} s"],
         ["selection", f"{_e(s.selection.rule)}, weights {_e(list(s.selection.weights))}"],
         ["f1", _e(s.objectives.f1)],
         ["f2 (dynamic/static ratio)", _e(run.study.ratio_text(s.objectives))],

@@ -63,7 +63,7 @@ class OptimiseSettings:
 
     profile: str
     seed: int
-    dt_s: float
+    dt_s: float | str  # a step in s, or "auto" (the step follows the impactor's speed)
     output_interval_s: float
     travel_margin_mm: float
     objectives: ObjectiveSettings
@@ -97,8 +97,13 @@ _SCALARS = {"seed": int, "dt_s": float, "output_interval_s": float, "travel_marg
 MAX_SEED = 2**63 - 1  # TOML integers are signed 64-bit
 
 
-def _scalar(key: str, value: Any, where: str) -> int | float:
-    """A top-level number of a profile, refused (not truncated) when of the wrong kind."""
+def _scalar(key: str, value: Any, where: str) -> int | float | str:
+    """A top-level number of a profile (or dt_s's "auto"), refused (not truncated) when of
+    the wrong kind."""
+    if key == "dt_s" and value == "auto":
+        return value
+    if key == "dt_s" and (isinstance(value, bool) or not isinstance(value, int | float)):
+        raise UserError(f'{where}.{key} = {value!r}; expected a number (s) or "auto"')
     if _SCALARS[key] is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise UserError(f"{where}.{key} = {value!r}; expected an integer")
@@ -172,13 +177,15 @@ def _build(cls: type, table: dict[str, Any], where: str, optional: tuple[str, ..
         raise UserError(f"{where}: {exc}") from None
 
 
-def check_settings(s: OptimiseSettings) -> None:
-    """Raise one clear error for the first inconsistent value."""
+def check_settings(s: OptimiseSettings, where: str | None = None) -> None:
+    """Raise one clear error for the first inconsistent value (naming ``where`` it was
+    read from, the file and profile, when given)."""
     d, g, t, sel = s.doe, s.nsga2, s.termination, s.selection
     rules = [
         (0 <= s.seed <= MAX_SEED, "seed", f"an integer in [0, {MAX_SEED}]"),
-        (0 < s.dt_s <= 1e-4, "dt_s", "a time step in (0, 1e-4] s"),
-        (s.output_interval_s >= s.dt_s, "output_interval_s", ">= dt_s"),
+        (s.dt_s == "auto" or 0 < s.dt_s <= 1e-4, "dt_s", 'a time step in (0, 1e-4] s, or "auto"'),
+        (s.dt_s == "auto" or s.output_interval_s >= s.dt_s, "output_interval_s", ">= dt_s"),
+        (s.output_interval_s > 0, "output_interval_s", "> 0"),
         (s.travel_margin_mm >= 0, "travel_margin_mm", ">= 0"),
         (d.n_initial >= 2, "doe.n_initial", ">= 2"),
         (d.batch_size >= 1, "doe.batch_size", ">= 1"),
@@ -212,7 +219,10 @@ def check_settings(s: OptimiseSettings) -> None:
     for ok, name, expected in rules:
         if not ok:
             value = _value_text(s, name)
-            raise UserError(f"optimiser setting {name} = {value} is invalid; expected {expected}")
+            origin = f"{where}: " if where else ""
+            raise UserError(
+                f"{origin}optimiser setting {name} = {value} is invalid; expected {expected}"
+            )
 
     if s.objectives.f1 == "iso18571":
         from pedopt import rating
@@ -258,5 +268,5 @@ def settings_from_dict(table: dict[str, Any], profile: str, where: str) -> Optim
             raise UserError(f"{where}.{key}: expected a table")
         kwargs[key] = _build(cls, table[key], f"{where}.{key}", _ADDED_LATER.get(key, ()))
     settings = OptimiseSettings(profile=profile, **kwargs)
-    check_settings(settings)
+    check_settings(settings, where)
     return settings

@@ -29,7 +29,7 @@ from pedopt.model.segment import SegmentModel, load_segment
 from pedopt.model.space import ParameterSpace
 from pedopt.objectives import F2_CHOICES, SCHREIBER_RATIO, SCHREIBER_SOURCE, ObjectiveSettings
 from pedopt.sim.rig import Rig, RigSpec, build_rig, load_rig_spec
-from pedopt.sim.simulate import output_interval_for, time_to_travel
+from pedopt.sim.simulate import auto_step, max_ram_speed, output_interval_for, time_to_travel
 from pedopt.sim.types import DEFAULT_OUTPUT_INTERVAL_S, SimOptions
 from pedopt.vocab import LOCATIONS, SEGMENTS
 
@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 
 DEFAULT_TRAVEL_MARGIN_M = 0.002
 DEFAULT_DT_S = SimOptions.dt  # the options' own default step (1e-5 s, the paper's Euler step)
+AUTO = "auto"  # dt that follows the impactor's speed (pedopt.sim.simulate.auto_step)
 SPEED_TOLERANCE = 0.02
 """A corridor's stated test speed and its rig's speed may differ by this fraction."""
 
@@ -141,17 +142,27 @@ class Study:
     def sim_options(self, name: str, **changes: Any) -> SimOptions:
         """Options for one configuration: run to its corridor's end plus a margin.
 
-        Without an ``output_interval`` the histories are sampled every 1e-4 s, or finer
-        for a corridor too short to get 200 samples so (:meth:`output_interval`).
+        Without a ``dt`` (or with ``dt = "auto"``) the step follows the impactor's speed
+        (:meth:`auto_step`). Without an ``output_interval`` the histories are sampled every
+        1e-4 s, or finer for a corridor too short to get 200 samples so
+        (:meth:`output_interval`).
         """
         corridor = self.corridors[name]
         kwargs: dict[str, Any] = {"travel": corridor.max_deflection_m + self.travel_margin_m}
         kwargs.update(changes)
+        if kwargs.get("dt", AUTO) == AUTO:
+            interval = kwargs.get("output_interval", DEFAULT_OUTPUT_INTERVAL_S)
+            kwargs["dt"] = self.auto_step(name, interval, kwargs.get("ram_speed"))
         if "output_interval" not in kwargs:
             kwargs["output_interval"] = self.output_interval(
                 name, DEFAULT_OUTPUT_INTERVAL_S, **kwargs
             )
         return SimOptions(**kwargs)
+
+    def auto_step(self, name: str, interval_s: float, ram_speed: float | None = None) -> float:
+        """The step ``dt = "auto"`` takes on one configuration (:func:`auto_step`): from
+        the fastest the impactor moves there, as a whole division of ``interval_s``."""
+        return auto_step(max_ram_speed(self.rigs[name].spec, ram_speed), interval_s)
 
     def corridor_duration(
         self, name: str, ram_speed: float | None = None, ram_ramp_time: float | None = None
@@ -186,6 +197,8 @@ class Study:
             "moment_support": s.moment_support,
         }
         kwargs.update(changes)
+        if kwargs["dt"] == AUTO:
+            kwargs["dt"] = self.auto_step(name, settings.output_interval_s, kwargs.get("ram_speed"))
         if "output_interval" not in kwargs:
             kwargs["output_interval"] = self.output_interval(
                 name, settings.output_interval_s, **kwargs

@@ -1,13 +1,13 @@
 """The simulator's accuracy at its default step, against a converged reference.
 
 The reference is the same equations (the compiled kernel, tested equal to the numpy
-engine) at dt/8 and dt/16, Richardson-extrapolated for the first-order semi-implicit
-Euler step: ``ref = 2 y(dt/16) - y(dt/8)``. Its own error is estimated as the RMS
-difference between that extrapolation and the next finer one, ``2 y(dt/32) - y(dt/16)``;
-it must be at most a tenth of the default step's error (:data:`MARGIN`). (The coarser
-estimate, against ``2 y(dt/8) - y(dt/4)``, fails on four_point at 5 m/s: there dt/4 is not
-yet in the asymptotic range, since a contact event falls differently within the step, and
-that estimate measures dt/4's error, not the reference's.) Curves are the rig's measured
+engine) at dt/8 and dt/16, Richardson-extrapolated for the kernel's order (:data:`ORDER`,
+2 since numerics version 3): ``ref = (4 y(dt/16) - y(dt/8)) / 3``. Its own error is
+estimated as the RMS difference between that extrapolation and the next finer one (from
+dt/16 and dt/32); it must be at most a tenth of the default step's error (:data:`MARGIN`).
+(A coarser estimate, from dt/4 and dt/8, failed on four_point at 5 m/s under version 2:
+there dt/4 is not yet in the asymptotic range, since a contact event falls differently
+within the step, and that estimate measures dt/4's error, not the reference's.) Curves are the rig's measured
 channel (the segment moment, or the measured force) on a common deflection grid, as
 ``tests/test_simulator.py::test_time_step_convergence`` compares them.
 
@@ -33,7 +33,13 @@ from simcases import REPO, four_point_rig_dict, load, pivot_pad_rig_dict, unifor
 from pedopt.model import Characteristics
 from pedopt.numerics import NUMERICS_VERSION
 from pedopt.sim.rig import Rig
-from pedopt.sim.simulate import output_interval_for, simulate, time_to_travel
+from pedopt.sim.simulate import (
+    auto_step,
+    max_ram_speed,
+    output_interval_for,
+    simulate,
+    time_to_travel,
+)
 from pedopt.sim.types import DEFAULT_OUTPUT_INTERVAL_S, OK, SimOptions
 from pedopt.study import Study, load_study
 
@@ -44,6 +50,9 @@ SHIPPED = ("leg_proximal_third", "leg_mid_span", "leg_distal_third")
 SHIPPED += ("thigh_distal_third", "thigh_mid_span")
 VERIFICATION = ("four_point", "pivot_pad")
 CASES = SHIPPED + VERIFICATION
+ORDER = 2
+"""The step's order of accuracy (numerics version 3: leapfrog with implicit-midpoint joint
+damping; version 2's semi-implicit Euler was first order), for the Richardson weights."""
 REFINEMENTS = (1, 2, 8, 16, 32)
 """Step divisors run per case: the default step, one halving (to show first order), the
 reference's two steps and the one more that estimates the reference's own error."""
@@ -62,6 +71,9 @@ verification rigs bend the chain (peaks of about 160 Nm and 1.4 kN)."""
 QUASI_STATIC_RAMP_S = 0.2  # as quasi_static_options in test_simulator: a smooth start
 QUASI_STATIC_OUTPUT_S = 2e-3  # as quasi_static_options: 0.02 mm of travel per sample
 BASELINE = REPO / "tests" / "data" / "accuracy_baseline.csv"
+REPLACED = REPO / "tests" / "data" / "accuracy_numerics2.csv"
+"""The errors of the kernel numerics version 3 replaced (semi-implicit Euler, 1e-5 s),
+which version 3 was accepted against; kept so that the tests still hold it."""
 BASELINE_COLUMNS = ("case", "speed_m_s", "dt_s", "rms_error_pct_of_peak", "peak_error_pct")
 
 
@@ -74,7 +86,7 @@ class Accuracy:
     dt: float
     rms_pct: float  # RMS of y(dt) - ref
     peak_pct: float  # signed: max|y(dt)| - max|ref|
-    half_rms_pct: float  # RMS of y(dt/2) - ref (about half rms_pct for a first-order step)
+    half_rms_pct: float  # RMS of y(dt/2) - ref (about a quarter of rms_pct, second order)
     reference_rms_pct: float  # RMS of Richardson(dt/8, dt/16) - Richardson(dt/16, dt/32)
     peak: float  # the reference's peak |value| (Nm or N)
     unit: str
@@ -86,7 +98,7 @@ class Accuracy:
 
     @property
     def halving(self) -> float:
-        """Error at dt over error at dt/2: 2 for a first-order step."""
+        """Error at dt over error at dt/2: 4 for a second-order step (2 for first order)."""
         return self.rms_pct / self.half_rms_pct
 
 
@@ -111,17 +123,23 @@ def setup(case: str, speed: float) -> tuple[Rig, Characteristics, SimOptions]:
     if case in VERIFICATION:
         _, space, rig = _verification_rigs()[case]
         chars = space.decode(space.midpoint())
-        # sampled as a study samples its corridors: at least 200 samples over the travel
+        # the step dt = "auto" takes, sampled as a study samples its corridors: at least
+        # 200 samples over the travel
+        dt = auto_step(max_ram_speed(rig.spec, speed), DEFAULT_OUTPUT_INTERVAL_S)
         duration = time_to_travel(rig.spec, VERIFICATION_TRAVEL_M, speed)
-        every = output_interval_for(duration, SimOptions.dt, DEFAULT_OUTPUT_INTERVAL_S)
+        every = output_interval_for(duration, dt, DEFAULT_OUTPUT_INTERVAL_S)
         options = SimOptions(
-            travel=VERIFICATION_TRAVEL_M, ram_speed=speed, output_interval=every, engine="numba"
+            travel=VERIFICATION_TRAVEL_M,
+            ram_speed=speed,
+            dt=dt,
+            output_interval=every,
+            engine="numba",
         )
     else:
         study = _study(case.split("_", 1)[0])
         rig = study.rigs[case]
         chars = study.space.decode(study.space.table4())
-        options = study.sim_options(case, ram_speed=speed, engine="numba")
+        options = study.sim_options(case, ram_speed=speed, engine="numba")  # dt = "auto"
     if speed == SPEEDS[0]:  # quasi-static: as quasi_static_options in test_simulator
         options = dataclasses.replace(
             options,
@@ -152,6 +170,12 @@ def curve(rig: Rig, chars: Characteristics, options: SimOptions, divisor: int) -
     return np.interp(grid, res.deflection[0, ok], values)
 
 
+def richardson(fine: np.ndarray, coarse: np.ndarray) -> np.ndarray:
+    """Extrapolation of two curves a step halving apart, for a step of :data:`ORDER`."""
+    gain = 2.0**ORDER
+    return (gain * fine - coarse) / (gain - 1.0)
+
+
 def rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a**2)))
 
@@ -161,8 +185,8 @@ def measure(case: str, speed: float) -> Accuracy:
     """Run one case at every step of :data:`REFINEMENTS` and compare with the reference."""
     rig, chars, options = setup(case, speed)
     y = {k: curve(rig, chars, options, k) for k in REFINEMENTS}
-    reference = 2.0 * y[16] - y[8]
-    finer = 2.0 * y[32] - y[16]
+    reference = richardson(y[16], y[8])
+    finer = richardson(y[32], y[16])
     peak = float(np.abs(reference).max())
     pct = 100.0 / peak
     return Accuracy(
@@ -194,8 +218,9 @@ def write_baseline(results: list[Accuracy], made: str, path: Path = BASELINE) ->
     header = (
         f"# made {made} by tools/accuracy_table.py --write-baseline under numerics version "
         f"{NUMERICS_VERSION}: RMS and peak error (% of peak) of the default step against "
-        "Richardson 2 y(dt/16) - y(dt/8), numba engine, Table 4 design (verification rigs: "
-        "the space's midpoint), measured channel on the deflection grid (tests/accuracy.py)"
+        f"Richardson (order {ORDER}) of y(dt/16) and y(dt/8), numba engine, Table 4 design "
+        "(verification rigs: the space's midpoint), measured channel on the deflection grid "
+        "(tests/accuracy.py)"
     )
     lines = [header, ",".join(BASELINE_COLUMNS)]
     for r in results:

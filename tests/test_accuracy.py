@@ -2,9 +2,10 @@
 
 Each case (a configuration or verification rig at one ram speed; tests/accuracy.py) is
 run at the default step and refined; its RMS error against the Richardson reference may
-exceed the stored baseline (tests/data/accuracy_baseline.csv, the previous kernel's) by at
-most 0.01 % of peak, and the reference must be at least ten times more accurate than the
-default step.
+exceed the stored baseline (tests/data/accuracy_baseline.csv, the current kernel's when it
+was accepted) by at most 0.01 % of peak, and so may it exceed that of the kernel it
+replaced (tests/data/accuracy_numerics2.csv, semi-implicit Euler at 1e-5 s, at its own
+step); the reference must be at least ten times more accurate than the default step.
 
 Where the cases run: ``make test`` (``-m "not slow"``) runs every case at 1.5 and 5 m/s
 (0.1-0.4 s each) and pivot_pad at 0.01 m/s (about 10 s), about 20 s in all; the other six
@@ -19,6 +20,7 @@ import pytest
 from accuracy import (
     CASES,
     MARGIN,
+    REPLACED,
     RULE_PCT,
     SPEEDS,
     Accuracy,
@@ -47,9 +49,10 @@ ALL = [
 ]
 
 
-def test_baseline_holds_every_case():
-    """The stored baseline has one row per case and speed, and nothing else."""
-    stored = read_baseline()
+@pytest.mark.parametrize("path", [None, REPLACED], ids=["baseline", "replaced"])
+def test_baseline_holds_every_case(path):
+    """Each stored baseline has one row per case and speed, and nothing else."""
+    stored = read_baseline() if path is None else read_baseline(path)
     assert set(stored) == {(case, speed) for case in CASES for speed in SPEEDS}
     assert all(row["rms_error_pct_of_peak"] >= 0 for row in stored.values())
 
@@ -75,11 +78,14 @@ def test_baseline_round_trips(tmp_path):
 
 @pytest.mark.parametrize(("case", "speed"), ALL)
 def test_default_step_error_within_baseline(case, speed):
-    """RMS error of the default step <= the previous kernel's + 0.01 % of peak."""
+    """RMS error of the default step <= the baseline's + 0.01 % of peak, and <= that of
+    the kernel numerics version 3 replaced (at its own step) + 0.01 % of peak."""
     result = measure(case, speed)
     stored = read_baseline()[(case, speed)]
     assert result.dt == stored["dt_s"]
     assert result.rms_pct <= stored["rms_error_pct_of_peak"] + RULE_PCT, result
+    replaced = read_baseline(REPLACED)[(case, speed)]
+    assert result.rms_pct <= replaced["rms_error_pct_of_peak"] + RULE_PCT, (result, replaced)
 
 
 @pytest.mark.parametrize(("case", "speed"), ALL)

@@ -160,7 +160,8 @@ def test_missing_table_and_builtin_default(tmp_path, corridors):
 
 def test_restraint_moment_is_taken_at_the_stop_instant(leg_run):
     run = rundir.open_run(leg_run)
-    dt = run.settings.dt_s
+    # the step dt = "auto" takes (every configuration is tested at the same speed)
+    dt = run.study.options_from_settings(next(iter(run.study.corridors)), run.settings).dt
     result = injury.compute_injury(run, "selected", output_interval=dt)
     injury.write_injury(run, result)
     table = pd.read_csv(leg_run / "injury.csv")

@@ -170,6 +170,9 @@ SETTINGS_CASES = [
     ('rule = "asf"', "rule = 1", "expected a text value"),
     ("weights = [0.9, 0.1]", 'weights = [0.9, "x"]', "expected a list of two numbers"),
     ("moment_filter_cfc = 180", "moment_filter_cfc = 7", "SAE J211 class"),
+    ('dt_s = "auto"', 'dt_s = "fast"', 'expected a number (s) or "auto"'),
+    ('dt_s = "auto"', "dt_s = true", 'expected a number (s) or "auto"'),
+    ('dt_s = "auto"', "dt_s = 2.0e-4", 'a time step in (0, 1e-4] s, or "auto"'),
 ]
 
 

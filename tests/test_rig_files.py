@@ -188,7 +188,7 @@ def snapshot(
     v = np.zeros_like(q)
     v[:, 0], v[:, 1] = vu, vw
     f = numpy_engine.evaluate(p, q, v, k)
-    gen = np.einsum("nij,nj->ni", f["mass_matrix"], f["acc"])[0]
+    gen = f["generalised"][0]
     if not touching:
         assert f["ram_force"][0] == 0.0
     return Snapshot(p, f, gen, k)
@@ -785,14 +785,18 @@ def test_a_short_test_is_sampled_at_least_200_times_over_its_corridor():
     study = load_study("leg")
     # 40 mm at 6 m/s lasts 6.7 ms: 1e-4 s would give 67 samples; 200 need 3.3e-5 s, which
     # rounds down to 3 steps of 1e-5 s
-    options = study.sim_options("leg_mid_span", ram_speed=6.0)
+    options = study.sim_options("leg_mid_span", ram_speed=6.0, dt=1e-5)
     assert options.output_interval == pytest.approx(3e-5, rel=1e-12)
     assert study.corridor_duration("leg_mid_span", 6.0) / options.output_interval >= 200
+    # dt = "auto" at 6 m/s: 1e-4 s / 12 (50 um a step), and 3.3e-5 s is 4 of those steps
+    auto = study.sim_options("leg_mid_span", ram_speed=6.0)
+    assert auto.dt == pytest.approx(1e-4 / 12, rel=1e-12)
+    assert auto.output_interval == pytest.approx(4e-4 / 12, rel=1e-12)
     # a finer step refines it further; the interval is never finer than one step
     assert study.sim_options("leg_mid_span", ram_speed=6.0, dt=1e-6).output_interval == (
         pytest.approx(33e-6, rel=1e-12)
     )
-    assert study.sim_options("leg_mid_span", ram_speed=300.0).output_interval == 1e-5
+    assert study.sim_options("leg_mid_span", ram_speed=300.0, dt=1e-5).output_interval == 1e-5
     # an explicit interval is kept
     assert study.sim_options("leg_mid_span", ram_speed=6.0, output_interval=1e-4).output_interval
     assert study.sim_options("leg_mid_span", output_interval=5e-5).output_interval == 5e-5

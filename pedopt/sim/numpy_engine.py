@@ -341,6 +341,7 @@ def evaluate(
     cg_w = ps.parent[..., 1] + rcg[..., 1]
     return {
         "acc": acc,
+        "generalised": gen,  # at the half step's joint rates (before the implicit damping)
         "velocity": v,
         "mass_matrix": mm,
         "phi": phi,

@@ -41,6 +41,46 @@ def ram_velocity(t: np.ndarray | float, speed: float, ramp: float) -> np.ndarray
     return speed * np.minimum(np.asarray(t) / ramp, 1.0)
 
 
+AUTO_TRAVEL_PER_STEP_M = 50e-6
+"""``dt = "auto"``: the most impactor travel per step (assumption, from measurements of
+numerics version 3 against converged references: 37.5-50 um a step keeps the moment's RMS
+error at 0.004-0.03 % of peak at 1.5 and 5 m/s on the shipped configurations, and under
+that of the version-2 step of 1e-5 s at every quantile over random designs; see
+docs/performance.md, "Accuracy at the default step")."""
+AUTO_MAX_STEP_S = 5e-5
+"""``dt = "auto"`` never steps longer than this (assumption: the slow and quasi-static
+tests, where the travel rule alone would allow milliseconds; the contacts and restraints
+are explicit, stable at 5e-5 s on every shipped configuration's parameter space)."""
+
+
+def max_ram_speed(spec: RigSpec, ram_speed: float | None = None) -> float:
+    """The fastest the impactor moves (m/s): the given or the rig's speed, or the steepest
+    segment of the rig's displacement table (a given speed replaces a table, as in
+    :func:`motion`)."""
+    if ram_speed is None and spec.motion_table is not None:
+        ts, ds = (np.asarray(a, dtype=float) for a in spec.motion_table)
+        return float(np.max(np.abs(np.diff(ds) / np.diff(ts))))
+    return float(ram_speed or spec.speed_m_s)
+
+
+def auto_step(max_speed_m_s: float, interval_s: float) -> float:
+    """The step of ``dt = "auto"``: a whole division of the sample interval ``interval_s``
+    that moves the impactor at most :data:`AUTO_TRAVEL_PER_STEP_M` and is at most
+    :data:`AUTO_MAX_STEP_S` (1e-4 s gives 3.33e-5 s at 1.5 m/s, 1e-5 s at 5 m/s and 5e-5 s
+    at 0.01 m/s)."""
+    if not (max_speed_m_s > 0 and interval_s > 0):
+        raise ValueError(
+            f"auto_step needs a positive speed and interval, not {max_speed_m_s}, {interval_s}"
+        )
+    # a hair below each bound's exact division (1.5 m/s x 1e-4 s is 3 steps, not 4)
+    n = max(
+        np.ceil(interval_s / AUTO_MAX_STEP_S - 1e-9),
+        np.ceil(max_speed_m_s * interval_s / AUTO_TRAVEL_PER_STEP_M - 1e-9),
+        1.0,
+    )
+    return interval_s / float(n)
+
+
 MIN_CORRIDOR_SAMPLES = 200
 """Fewest history samples wanted over a corridor's duration (assumption, issue 22: at 6 m/s
 the 1e-4 s default gave five samples to fracture); :func:`output_interval_for`."""
