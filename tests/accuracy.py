@@ -7,8 +7,9 @@ estimated as the RMS difference between that extrapolation and the next finer on
 dt/16 and dt/32); it must be at most a tenth of the default step's error (:data:`MARGIN`).
 (A coarser estimate, from dt/4 and dt/8, failed on four_point at 5 m/s under version 2:
 there dt/4 is not yet in the asymptotic range, since a contact event falls differently
-within the step, and that estimate measures dt/4's error, not the reference's.) Curves are the rig's measured
-channel (the segment moment, or the measured force) on a common deflection grid, as
+within the step, and that estimate measures dt/4's error, not the reference's.) Curves
+are the rig's measured channel (the segment moment, or the measured force) on a common
+deflection grid, as
 ``tests/test_simulator.py::test_time_step_convergence`` compares them.
 
 The cases: every shipped configuration (``configs/studies/leg.toml`` and ``thigh.toml``,
