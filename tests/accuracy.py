@@ -1,10 +1,11 @@
 """The simulator's accuracy at its default step, against a converged reference.
 
 The reference is the same equations (the compiled kernel, tested equal to the numpy
-engine) at dt/8 and dt/16, Richardson-extrapolated for the kernel's order (:data:`ORDER`,
-2 since numerics version 3): ``ref = (4 y(dt/16) - y(dt/8)) / 3``. Its own error is
-estimated as the RMS difference between that extrapolation and the next finer one (from
-dt/16 and dt/32); it must be at most a tenth of the default step's error (:data:`MARGIN`).
+engine) at dt/16 and dt/32, Richardson-extrapolated for the kernel's order
+(:data:`ORDER`, 2 since numerics version 3): ``ref = (4 y(dt/32) - y(dt/16)) / 3``. Its
+own error is estimated as the RMS difference between that extrapolation and the next
+finer one (from dt/32 and dt/64); it must be at most a tenth of the default step's error
+(:data:`MARGIN`).
 (A coarser estimate, from dt/4 and dt/8, failed on four_point at 5 m/s under version 2:
 there dt/4 is not yet in the asymptotic range, since a contact event falls differently
 within the step, and that estimate measures dt/4's error, not the reference's.) Curves
@@ -54,9 +55,11 @@ CASES = SHIPPED + VERIFICATION
 ORDER = 2
 """The step's order of accuracy (numerics version 3: leapfrog with implicit-midpoint joint
 damping; version 2's semi-implicit Euler was first order), for the Richardson weights."""
-REFINEMENTS = (1, 2, 8, 16, 32)
-"""Step divisors run per case: the default step, one halving (to show first order), the
-reference's two steps and the one more that estimates the reference's own error."""
+REFINEMENTS = (1, 2, 16, 32, 64)
+"""Step divisors run per case: the default step, one halving (to show the order), the
+reference's two steps and the one more that estimates the reference's own error (dt/16
+and dt/32 since version 3: from dt/8, the reference was only 8 times more accurate than the
+second-order default step on thigh_distal_third at 5 m/s)."""
 MARGIN = 10.0
 """The reference must be at least this many times more accurate than the default step
 (issue 24, section 1)."""
@@ -66,9 +69,9 @@ issue 24, section 1)."""
 GRID_POINTS = 801  # as test_time_step_convergence: 0.05 mm spacing over 40 mm
 VERIFICATION_TRAVEL_M = 0.015  # as test_time_step_convergence for the made-up rigs
 QUASI_STATIC_TRAVEL_M = 0.01
-"""Travel at 0.01 m/s (assumption, for cost: about 1.1 s of simulated time, 3.5 M steps at
-dt/32). The shipped limbs' skin is still indenting at 10 mm (peaks of 4-8 Nm); the skinless
-verification rigs bend the chain (peaks of about 160 Nm and 1.4 kN)."""
+"""Travel at 0.01 m/s (assumption, for cost: about 1.1 s of simulated time, 1.4 M steps at
+dt/64 = 7.8e-7 s). The shipped limbs' skin is still indenting at 10 mm (peaks of 4-8 Nm);
+the skinless verification rigs bend the chain (peaks of about 160 Nm and 1.4 kN)."""
 QUASI_STATIC_RAMP_S = 0.2  # as quasi_static_options in test_simulator: a smooth start
 QUASI_STATIC_OUTPUT_S = 2e-3  # as quasi_static_options: 0.02 mm of travel per sample
 BASELINE = REPO / "tests" / "data" / "accuracy_baseline.csv"
@@ -88,7 +91,7 @@ class Accuracy:
     rms_pct: float  # RMS of y(dt) - ref
     peak_pct: float  # signed: max|y(dt)| - max|ref|
     half_rms_pct: float  # RMS of y(dt/2) - ref (about a quarter of rms_pct, second order)
-    reference_rms_pct: float  # RMS of Richardson(dt/8, dt/16) - Richardson(dt/16, dt/32)
+    reference_rms_pct: float  # RMS of Richardson(dt/16, dt/32) - Richardson(dt/32, dt/64)
     peak: float  # the reference's peak |value| (Nm or N)
     unit: str
 
@@ -186,8 +189,8 @@ def measure(case: str, speed: float) -> Accuracy:
     """Run one case at every step of :data:`REFINEMENTS` and compare with the reference."""
     rig, chars, options = setup(case, speed)
     y = {k: curve(rig, chars, options, k) for k in REFINEMENTS}
-    reference = richardson(y[16], y[8])
-    finer = richardson(y[32], y[16])
+    reference = richardson(y[32], y[16])
+    finer = richardson(y[64], y[32])
     peak = float(np.abs(reference).max())
     pct = 100.0 / peak
     return Accuracy(
@@ -219,7 +222,7 @@ def write_baseline(results: list[Accuracy], made: str, path: Path = BASELINE) ->
     header = (
         f"# made {made} by tools/accuracy_table.py --write-baseline under numerics version "
         f"{NUMERICS_VERSION}: RMS and peak error (% of peak) of the default step against "
-        f"Richardson (order {ORDER}) of y(dt/16) and y(dt/8), numba engine, Table 4 design "
+        f"Richardson (order {ORDER}) of y(dt/32) and y(dt/16), numba engine, Table 4 design "
         "(verification rigs: the space's midpoint), measured channel on the deflection grid "
         "(tests/accuracy.py)"
     )

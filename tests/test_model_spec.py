@@ -405,7 +405,9 @@ class SpecChain:
             jac[:, 2 + k] = perp(links[k])
         return jac
 
-    def evaluate(self, q, v, n):
+    def evaluate(self, q, v, v_half, n):
+        """6.4: every force at the velocity v of the step's time, but the restraints'
+        damping at the half step's rates (v_half), implicit midpoint through its slope."""
         rig, p, nb = self.rig, self.p, self.nb
         th, thd = q[2:], v[2:]
         parent, vparent, links = self.kinematics(q, v)
@@ -476,30 +478,37 @@ class SpecChain:
             friction = -rig.friction[i] * normal * vel[0] / np.sqrt(vel[0] ** 2 + v_reg**2)
             apply(b, r, np.array([friction, -normal]))
             reaction[i], axle_u[i] = normal, axle[0]
-        # 5.2 restraints, linear damping
-        phi, phid = np.diff(th), np.diff(thd)
+        # 5.2 restraints, linear damping at the half step's rates; 6.4 adds dt/2 times
+        # the damping's slope c to the joint's block of M
+        phi, phid = np.diff(th), np.diff(v_half[2:])
+        h = 0.5 * p.options.dt
         for k in range(nb - 1):
             torque = np.sign(phi[k]) * spec_pwl(abs(phi[k]), self.xs[k], self.ys[k])
             torque += self.c[k] * phid[k]
             gen[2 + k] += torque
             gen[3 + k] -= torque
+            block = h * self.c[k] * np.array([[1.0, -1.0], [-1.0, 1.0]])
+            mass[2 + k : 4 + k, 2 + k : 4 + k] += block
         arm = np.abs(np.array([rig.nose_u[0], rig.nose_u[-1]]) - axle_u)
         out = {"ram_force": ram_force, "reaction": reaction, "arm": arm, "angle": phi}
         return np.linalg.solve(mass, gen), out
 
     def run(self, n_steps: int) -> dict[str, np.ndarray]:
         q, v = self.p.q0[0].copy(), np.zeros_like(self.p.q0[0])
+        acc = np.zeros_like(v)
         dt = self.p.options.dt
         history: dict[str, list] = {}
         tare = None
         for n in range(n_steps + 1):
-            acc, out = self.evaluate(q, v, n)
+            # 6.4: v is the half step before t_n; forces see v + dt/2 times the last step's
+            # accelerations
+            acc, out = self.evaluate(q, v + 0.5 * dt * acc, v, n)
             tare = out["reaction"] if tare is None else tare
             out["reaction"] = out["reaction"] - tare
             out["moment"] = np.mean(out["reaction"] * out["arm"])
             for key, value in out.items():
                 history.setdefault(key, []).append(value)
-            v = v + dt * acc  # 6.4: velocity first, then position with the new velocity
+            v = v + dt * acc  # 6.4: the next half step's velocity, then the position
             q = q + dt * v
         return {key: np.array(value) for key, value in history.items()}
 

@@ -30,10 +30,12 @@ for path in (REPO, REPO / "tests"):  # run as a script from anywhere: the packag
 from accuracy import (  # noqa: E402
     BASELINE,
     CASES,
+    REPLACED,
     SPEEDS,
     VERIFICATION,
     Accuracy,
     measure,
+    read_baseline,
     write_baseline,
 )
 
@@ -45,20 +47,26 @@ def pct(value: float, signed: bool = False) -> str:
 
 
 def table(results: dict[tuple[str, float], Accuracy]) -> str:
-    """Rows: cases; columns: RMS and peak error at each speed (% of peak)."""
-    speeds = " | ".join(f"{s:g} m/s RMS | peak" for s in SPEEDS)
+    """Rows: cases; columns: RMS and peak error at each speed (% of peak), and the RMS
+    error of the kernel numerics version 3 replaced (semi-implicit Euler at 1e-5 s)."""
+    replaced = read_baseline(REPLACED)
+    heads = []
+    for speed in SPEEDS:
+        steps = {results[(case, speed)].dt for case in CASES}
+        step = f"{steps.pop():.3g} s" if len(steps) == 1 else "per case"
+        heads.append(f"{speed:g} m/s (dt {step}) RMS | peak | version 2 RMS")
     lines = [
-        f"| configuration | step | {speeds} |",
-        "|---|---|" + "---|---|" * len(SPEEDS),
+        f"| configuration | {' | '.join(heads)} |",
+        "|---|" + "---|---|---|" * len(SPEEDS),
     ]
     for case in CASES:
         name = f"{case} (verification rig)" if case in VERIFICATION else case
         cells = []
         for speed in SPEEDS:
             r = results[(case, speed)]
-            cells += [pct(r.rms_pct), pct(r.peak_pct, signed=True)]
-        dt = results[(case, SPEEDS[0])].dt
-        lines.append(f"| {name} | {dt:g} s | " + " | ".join(cells) + " |")
+            old = replaced[(case, speed)]["rms_error_pct_of_peak"]
+            cells += [pct(r.rms_pct), pct(r.peak_pct, signed=True), pct(old)]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -74,7 +82,9 @@ def summary(results: dict[tuple[str, float], Accuracy]) -> str:
             f"- reference margin (default-step error over the reference's): smallest "
             f"{low.margin:.0f}x ({low.case} at {low.speed:g} m/s), median "
             f"{sorted(r.margin for r in values)[len(values) // 2]:.0f}x",
-            f"- error at dt over error at dt/2: {min(halving):.2f} to {max(halving):.2f}",
+            f"- error at dt over error at dt/2: {min(halving):.2f} to {max(halving):.2f} "
+            f"(4 for a second-order step in its asymptotic range), median "
+            f"{sorted(halving)[len(halving) // 2]:.2f}",
             f"- largest RMS error: {worst.rms_pct:.4f} % of peak ({worst.case} at "
             f"{worst.speed:g} m/s; {worst.half_rms_pct:.4f} % at dt/2)",
             f"- largest peak error: {peak.peak_pct:+.4f} % ({peak.case} at {peak.speed:g} m/s, "

@@ -159,15 +159,15 @@ def problem_counts() -> str:
     """Sizes of the simulated problem of each configuration (steps at the rig's speed)."""
     lines = [
         "| configuration | bodies | restraints | decision variables | ram travel (mm) "
-        "| steps at the rig's speed (dt = 1e-5 s) |",
-        "|---|---|---|---|---|---|",
+        '| step (dt = "auto") | steps at the rig\'s speed |',
+        "|---|---|---|---|---|---|---|",
     ]
     for name, st in configurations():
         options = st.sim_options(name)
         p = prepare(st.rigs[name], st.space.decode(st.space.table4()), options)
         lines.append(
             f"| {name} | {p.n_bodies} | {p.n_bodies - 1} | {st.space.n_var} "
-            f"| {options.travel * MM:.2f} | {p.n_steps} |"
+            f"| {options.travel * MM:.2f} | {options.dt:.3g} s | {p.n_steps} |"
         )
     return "\n".join(lines)
 
