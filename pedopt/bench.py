@@ -2,20 +2,24 @@
 
 Figures are medians of repeated runs, and ratios (batch speed-up, --jobs scaling,
 the speed-up over the previous kernel) come from runs interleaved in the same
-session, because this machine is shared and noisy. The previous kernel is
-``benchmarks/kernel_v1.py``, a frozen copy of the compiled engine as it was before
-issue 14, run on the same prepared problems the way :func:`simulate` ran it then. It is
-not part of the installed package: outside a checkout of the repository the bench times
-the current kernel alone and says so.
+session, because this machine is shared and noisy. The previous kernel is the package
+``benchmarks/kernel_v2/``, a frozen copy of the compiled engine of numerics version 2,
+run on the same problems at its own 1e-5 s step, so a ratio is of times to the same
+travel, each kernel at its step. It is not part of the installed package: outside a
+checkout of the repository the bench times the current kernel alone and says so.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 import importlib.util
+import json
 import os
 import platform
 import statistics
 import sys
+import textwrap
 import time
 from pathlib import Path
 from types import ModuleType
@@ -25,7 +29,9 @@ import numpy as np
 
 from pedopt.config import repo_root
 from pedopt.io import atomic_write_json
+from pedopt.numerics import NUMERICS_VERSION
 from pedopt.sim.simulate import allocate, prepare, simulate
+from pedopt.sim.types import SimOptions
 from pedopt.study import load_study
 
 BATCH_SIZES = (1, 64, 256, 1024)
@@ -36,9 +42,29 @@ SHIPPED = (
     "thigh_distal_third",
     "thigh_mid_span",
 )
-PREVIOUS_KERNEL = "`benchmarks/kernel_v1.py` (the compiled engine before issue 14, frozen)"
-PREVIOUS_KERNEL_FILE = repo_root() / "benchmarks" / "kernel_v1.py"
-_PREVIOUS_MODULE = "pedopt_benchmarks_kernel_v1"  # not a pedopt module: it is not shipped
+PREVIOUS_KERNEL = (
+    "`benchmarks/kernel_v2/` (the compiled engine of numerics version 2, semi-implicit "
+    "Euler at dt = 1e-5 s, frozen)"
+)
+PREVIOUS_KERNEL_DIR = repo_root() / "benchmarks" / "kernel_v2"
+PREVIOUS_DT_S = 1e-5
+"""The previous kernel's own step (the default of numerics version 2), whatever the
+current default is."""
+PREVIOUS_KERNEL_ERROR = (
+    "0.03-0.05 % of peak at the shipped configurations' 1.5 m/s and 0.13-0.18 % at 5 m/s "
+    "(RMS against a converged reference, Table 4 design; measured 2026-12-18 by "
+    "tools/accuracy_table.py, tests/data/accuracy_baseline.csv)"
+)
+"""The previous kernel's own step error, for reading the difference column."""
+_PREVIOUS_PACKAGE = "pedopt_benchmarks_kernel_v2"  # not a pedopt module: it is not shipped
+TARGETS = {
+    "designs_per_s": 3000.0,
+    "one_design_s": 1.5e-3,
+    "paper_budget_s": 7.0,
+    "calibration_s": 30.0,
+    "uncertainty_s": 300.0,
+}
+"""Issue 24's speed targets (section 3); the impact model's are its record's (issue 21)."""
 
 
 def bench_cases(configuration: str, every: bool) -> list[tuple[str, str]]:
@@ -68,34 +94,75 @@ def _designs(space: Any, n: int, seed: int) -> np.ndarray:
 
 def has_previous_kernel() -> bool:
     """True when the checkout holds the frozen previous kernel (an installed package does not)."""
-    return PREVIOUS_KERNEL_FILE.is_file()
+    return (PREVIOUS_KERNEL_DIR / "kernel.py").is_file()
 
 
 def _previous_kernel() -> ModuleType:
-    module = sys.modules.get(_PREVIOUS_MODULE)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(_PREVIOUS_MODULE, PREVIOUS_KERNEL_FILE)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[_PREVIOUS_MODULE] = module
-        spec.loader.exec_module(module)
-    return module
+    """The frozen package's driver (its ``kernel`` module), imported by path once."""
+    name = f"{_PREVIOUS_PACKAGE}.kernel"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            _PREVIOUS_PACKAGE,
+            PREVIOUS_KERNEL_DIR / "__init__.py",
+            submodule_search_locations=[str(PREVIOUS_KERNEL_DIR)],
+        )
+        package = importlib.util.module_from_spec(spec)
+        sys.modules[_PREVIOUS_PACKAGE] = package
+        spec.loader.exec_module(package)
+    return importlib.import_module(name)
 
 
-def simulate_previous(rig: Any, chars: Any, options: Any) -> Any:
-    """The previous kernel on the problem ``simulate`` would solve, as simulate ran it."""
-    problem = prepare(rig, chars, options)
-    return _previous_kernel().run(problem, allocate(problem))
+def previous_options(options: SimOptions) -> SimOptions:
+    """The same problem at the previous kernel's own step, sampled at a whole number of it.
+
+    The output interval is the current one rounded down to whole steps of
+    :data:`PREVIOUS_DT_S` (never coarser, as ``output_interval_for`` rounds), so where that
+    step divides it the two kernels sample the same times.
+    """
+    every = max(int(np.floor(options.output_interval / PREVIOUS_DT_S + 1e-9)), 1)
+    return dataclasses.replace(options, dt=PREVIOUS_DT_S, output_interval=every * PREVIOUS_DT_S)
 
 
-def max_relative_difference(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest |a - b| over max |a| (NaN where both are NaN; inf if the NaNs differ)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    if not np.array_equal(np.isnan(a), np.isnan(b)):
-        return float("inf")
-    ok = ~np.isnan(a)
-    scale = float(np.max(np.abs(a[ok]))) if ok.any() else 0.0
-    diff = float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else 0.0
-    return diff / scale if scale > 0 else diff
+def simulate_previous(rig: Any, chars: Any, options: SimOptions) -> Any:
+    """The previous kernel on the problem ``simulate`` would solve with ``options``, at the
+    previous kernel's own step (:func:`previous_options`), as simulate ran it."""
+    problem = prepare(rig, chars, previous_options(options))
+    res = _previous_kernel().run(problem, allocate(problem, filled=False))
+    res.force_channel = rig.spec.force_channel
+    return res
+
+
+def moment_rms_difference_pct(current: Any, previous: Any) -> np.ndarray:
+    """Per design: RMS of current - previous segment moment, in % of the previous peak |moment|.
+
+    Taken over the previous kernel's samples. Where the two results sample different times
+    the current moment is interpolated (linearly, in deflection) to the previous kernel's
+    deflections; samples outside the current curve's deflections, or NaN in either, are
+    left out. A design with no sample in common (or a zero peak) gives inf.
+    """
+    same = np.array_equal(current.time, previous.time)
+    out = np.empty(previous.moment.shape[0])
+    for i, (d_old, m_old) in enumerate(zip(previous.deflection, previous.moment, strict=True)):
+        if same:
+            m_new = current.moment[i]
+        else:
+            d_new, m_cur = current.deflection[i], current.moment[i]
+            keep = np.isfinite(d_new) & np.isfinite(m_cur)
+            m_new = (
+                np.interp(d_old, d_new[keep], m_cur[keep], left=np.nan, right=np.nan)
+                if keep.any()
+                else np.full_like(m_old, np.nan)
+            )
+        known = np.isfinite(d_old) & np.isfinite(m_old)
+        ok = known & np.isfinite(m_new)
+        # the scale is the previous curve's own peak, wherever the current one ends
+        peak = float(np.max(np.abs(m_old[known]))) if known.any() else 0.0
+        if peak == 0.0 or not ok.any():
+            out[i] = np.inf
+            continue
+        err = m_new[ok] - m_old[ok]
+        out[i] = 100.0 * float(np.sqrt(np.mean(err * err))) / peak
+    return out
 
 
 def _check(res: Any) -> None:
@@ -108,28 +175,30 @@ def simulator_throughput(
     batch_sizes: tuple[int, ...] = BATCH_SIZES,
     repeats: int = 3,
     engine: str = "auto",
-    dt: float = 1e-5,
+    dt: float | None = None,
     *,
     study: str | None = None,
     previous: bool = False,
 ) -> dict[str, Any]:
     """Median design-simulations per second for each batch size, to the corridor's end.
 
-    All batch sizes are timed in interleaved rounds so machine noise hits them alike;
-    the speed-up is each batch's per-design throughput over batch 1's, same run. With
-    ``previous`` (and a checkout that has it: :func:`has_previous_kernel`) the previous
-    kernel runs each batch right after the current one, and
-    each row also holds its median and the ratio of the two; the outputs of both on the
-    largest batch are compared (the speed-up is for the same numbers). ``study`` is a
-    shipped segment or a study file (default: the configuration's segment).
+    ``dt`` is the step (default: the study's options' own). All batch sizes are timed in
+    interleaved rounds so machine noise hits them alike; the speed-up is each batch's
+    per-design throughput over batch 1's, same run. With ``previous`` (and a checkout that
+    has it: :func:`has_previous_kernel`) the previous kernel runs each batch right after
+    the current one, at its own step (:func:`simulate_previous`), and each row also holds
+    its median and the ratio of the two; the moment curves of both on the largest batch
+    are compared (:func:`moment_rms_difference_pct`). ``study`` is a shipped segment or a
+    study file (default: the configuration's segment).
     """
     study_ref = study or configuration.split("_", 1)[0]
     s = _bench_study(study_ref)
     rig = s.rigs[configuration]
-    options = s.sim_options(configuration, dt=dt, engine=engine)
+    step = {} if dt is None else {"dt": dt}
+    options = s.sim_options(configuration, engine=engine, **step)
     previous = previous and engine != "numpy"
     if previous and not has_previous_kernel():
-        print(f"no previous kernel at {PREVIOUS_KERNEL_FILE} (it is in the repository only):")
+        print(f"no previous kernel at {PREVIOUS_KERNEL_DIR} (it is in the repository only):")
         print("  timing the current kernel alone, with no same-run ratio")
         previous = False
     chars = {n: s.space.decode(_designs(s.space, n, seed=n)) for n in batch_sizes}
@@ -178,7 +247,8 @@ def simulator_throughput(
         "bodies": int(rig.body_mass.size),
         "noses": int(rig.nose_u.size),
         "engine": engine,
-        "dt_s": dt,
+        "dt_s": options.dt,
+        "output_interval_s": options.output_interval,
         "steps": steps,
         "travel_m": options.travel,
         "repeats": repeats,
@@ -187,26 +257,46 @@ def simulator_throughput(
     if previous:
         n = batch_sizes[-1]
         new, old = simulate(rig, chars[n], options), simulate_previous(rig, chars[n], options)
-        out["previous_kernel"] = PREVIOUS_KERNEL
-        out["max_relative_difference_vs_previous"] = max(
-            max_relative_difference(getattr(old, f), getattr(new, f))
-            for f in ("moment", "ram_force", "elastic", "damping", "energy")
-        )
+        diff = moment_rms_difference_pct(new, old)
+        before_options = previous_options(options)
+        out |= {
+            "previous_kernel": PREVIOUS_KERNEL,
+            "previous_dt_s": before_options.dt,
+            "previous_output_interval_s": before_options.output_interval,
+            "previous_steps": prepare(rig, chars[batch_sizes[0]], before_options).n_steps,
+            # the largest over the batch is the table's; the median says if it is one design
+            "moment_rms_difference_pct_vs_previous": float(np.max(diff)),
+            "moment_rms_difference_pct_vs_previous_median": float(np.median(diff)),
+        }
     return out
 
 
-def paper_budget(n_designs: int = 6804, batch: int = 1024, engine: str = "auto") -> dict[str, Any]:
-    """Wall time to simulate the paper's leg budget (6804 designs x 3 configurations)."""
+def paper_budget(
+    n_designs: int = 6804, batch: int = 1024, engine: str = "auto", *, previous: bool = False
+) -> dict[str, Any]:
+    """Wall time to simulate the paper's leg budget (6804 designs x 3 configurations).
+
+    With ``previous`` (and the checkout's previous kernel) each batch is simulated again by
+    the previous kernel right after the current one, at its own step; both walls are sums
+    of the same batches' simulate times (decoding the designs is left out of both).
+    """
     study = load_study("leg")
     X = _designs(study.space, n_designs, seed=6804)
-    t0 = time.perf_counter()
+    previous = previous and engine != "numpy" and has_previous_kernel()
+    wall = old_wall = 0.0
     for name, rig in study.rigs.items():
         options = study.sim_options(name, engine=engine)
         for a in range(0, n_designs, batch):
-            simulate(rig, study.space.decode(X[a : a + batch]), options)
-    wall = time.perf_counter() - t0
+            chars = study.space.decode(X[a : a + batch])
+            t0 = time.perf_counter()
+            simulate(rig, chars, options)
+            wall += time.perf_counter() - t0
+            if previous:
+                t0 = time.perf_counter()
+                simulate_previous(rig, chars, options)
+                old_wall += time.perf_counter() - t0
     n_sims = n_designs * len(study.rigs)
-    return {
+    out = {
         "designs": n_designs,
         "configurations": len(study.rigs),
         "simulations": n_sims,
@@ -214,6 +304,13 @@ def paper_budget(n_designs: int = 6804, batch: int = 1024, engine: str = "auto")
         "wall_s": wall,
         "simulations_per_s": n_sims / wall,
     }
+    if previous:
+        out |= {
+            "previous_kernel": PREVIOUS_KERNEL,
+            "previous_wall_s": old_wall,
+            "speedup_vs_previous": old_wall / wall,
+        }
+    return out
 
 
 def _validate_front(run_dir: Path) -> tuple[float, int]:
@@ -226,11 +323,38 @@ def _validate_front(run_dir: Path) -> tuple[float, int]:
     return time.perf_counter() - t0, int(result.frame["eval"].nunique())
 
 
-def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> dict[str, Any]:
+def uncertainty_timing(run_dir: Path) -> dict[str, Any]:
+    """Wall time of ``pedopt uncertainty RUN_DIR`` with its defaults, as ``make
+    uncertainty-leg`` runs it once the default run exists: the analysis (default profile,
+    the run's seed, ``--jobs 1``), then the report; and the analysis's own stage times."""
+    from pedopt.report import write_report
+    from pedopt.uncertainty.pipeline import Progress, run_uncertainty
+
+    t0 = time.perf_counter()
+    result = run_uncertainty(run_dir, profile="default", jobs=1, progress=Progress(False))
+    t1 = time.perf_counter()
+    write_report(run_dir)
+    t2 = time.perf_counter()
+    return {
+        "what": "pedopt uncertainty on the bench's first default-profile leg calibration "
+        "(default analysis profile, --jobs 1), then its report",
+        "wall_s": t2 - t0,
+        "analysis_s": t1 - t0,
+        "report_s": t2 - t1,
+        "seeds": len(result.manifest["seeds"]["seeds"]),
+        "stages_s": result.manifest["timings_s"],
+    }
+
+
+def optimisation_timing(
+    profile: str, repeats: int, jobs: tuple[int, ...], *, uncertainty: bool = False
+) -> dict[str, Any]:
     """Wall time of a leg calibration split into DOE, NSGA-II and I/O, per --jobs value.
 
     Each finished run is then validated over its whole front (test speed and
-    quasi-static); that wall time is recorded beside the calibration's.
+    quasi-static); that wall time is recorded beside the calibration's. With
+    ``uncertainty`` the first run is also analysed once (:func:`uncertainty_timing`),
+    returned under ``"uncertainty"``.
 
     The evaluator's own records split the work further: time in the simulator and in
     the objectives (CFC filter, resampling, ratio), summed over its tasks.
@@ -238,7 +362,6 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
     Runs are interleaved over ``jobs`` so load changes hit each alike; medians are
     reported. Also the evaluations and time needed to first reach f1 <= 5%.
     """
-    import json
     import tempfile
 
     from pedopt.optimise.driver import Progress, execute, start_run
@@ -246,6 +369,7 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
 
     settings = load_settings(profile)
     runs: dict[int, list[dict[str, Any]]] = {j: [] for j in jobs}
+    analysed: dict[str, Any] | None = None
     for k in range(repeats):
         for j in jobs:
             # each takes a minute or more, silent otherwise
@@ -263,6 +387,13 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
                 execute(run)
                 wall = time.perf_counter() - t0
                 validate_s, front = _validate_front(run.dir)
+                if uncertainty and not analysed:
+                    print(
+                        "bench: pedopt uncertainty of that run (minutes)...",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    analysed = uncertainty_timing(run.dir)
                 manifest = json.loads((run.dir / "manifest.json").read_text())
                 hit = next((h for h in run.history if h["best_f1"] <= 0.05), None)
                 t = manifest["timings_s"]
@@ -320,7 +451,10 @@ def optimisation_timing(profile: str, repeats: int, jobs: tuple[int, ...]) -> di
     base = summary[str(jobs[0])]["median"]["wall_s"]
     for j in jobs:
         summary[str(j)]["speedup_vs_jobs1"] = base / summary[str(j)]["median"]["wall_s"]
-    return {"profile": profile, "repeats": repeats, "jobs": summary}
+    out = {"profile": profile, "repeats": repeats, "jobs": summary}
+    if analysed:
+        out["uncertainty"] = analysed
+    return out
 
 
 def profile_generation(n_designs: int = 120) -> list[dict[str, Any]]:
@@ -441,9 +575,33 @@ def _print_throughput(r: dict[str, Any]) -> None:
         print(line)
     if old:
         print(
-            f"  largest difference from the previous kernel: "
-            f"{r['max_relative_difference_vs_previous']:.1e} (relative)"
+            f"  previous kernel: {r['previous_steps']} steps of {r['previous_dt_s']:g} s; "
+            f"moment RMS difference {r['moment_rms_difference_pct_vs_previous']:.3f} % of its "
+            f"peak (largest of the batch; median "
+            f"{r['moment_rms_difference_pct_vs_previous_median']:.3f} %)"
         )
+
+
+def previous_record(path: Path) -> dict[str, Any] | None:
+    """What the record at ``path`` (about to be replaced) holds of the figures the previous
+    kernel cannot be timed against in the same run: the calibration, the uncertainty
+    analysis and the impact model, with the record's date. None without a readable record."""
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    out: dict[str, Any] = {"path": str(path), "started": old.get("started")}
+    if "numerics_version" in old:
+        out["numerics_version"] = old["numerics_version"]
+    opt = old.get("optimisation")
+    if opt and "1" in opt.get("jobs", {}):
+        out["calibration_s"] = opt["jobs"]["1"]["median"]["wall_s"]
+    if "uncertainty" in old:
+        out["uncertainty_s"] = old["uncertainty"]["wall_s"]
+    if "impact" in old:
+        out["impact_single_s"] = old["impact"]["single"]["median_s"]
+        out["impact_front_s"] = old["impact"]["front"]["median_s"]
+    return out
 
 
 def run_bench(
@@ -452,17 +610,25 @@ def run_bench(
     repeats: int,
     engine: str,
     optimisation: str | None = None,
+    *,
+    uncertainty: bool = False,
 ) -> dict[str, Any]:
     """Run the benchmarks and write them to ``out`` (JSON).
 
     ``cases`` are (study, configuration) pairs (see :func:`bench_cases`); each is timed
-    against the previous kernel in the same run.
+    against the previous kernel in the same run, as is the paper's budget. The record
+    ``out`` held before is read first (:func:`previous_record`). ``uncertainty`` (with an
+    ``optimisation`` profile) also times the uncertainty analysis of the first calibration.
     """
     record: dict[str, Any] = {
         "machine": _machine(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "numerics_version": NUMERICS_VERSION,
         "simulator": [],
     }
+    before = previous_record(out)
+    if before is not None:
+        record["previous_record"] = before
     for study, cfg in cases:
         r = simulator_throughput(cfg, repeats=repeats, engine=engine, study=study, previous=True)
         record["simulator"].append(r)
@@ -475,11 +641,12 @@ def run_bench(
             f"{row['batch']:6d} {row['median_s']:10.4f} {row['designs_per_s']:10.1f} "
             f"{row['speedup_vs_batch1']:10.1f}"
         )
-    pb = paper_budget(engine=engine)
+    pb = paper_budget(engine=engine, previous=True)
     record["paper_budget"] = pb
     print(
         f"\npaper's leg budget: {pb['simulations']} simulations in {pb['wall_s']:.1f} s "
         f"({pb['simulations_per_s']:.0f}/s; MADYMO: 9 s each)"
+        + (f"; previous kernel {pb['previous_wall_s']:.1f} s" if "previous_wall_s" in pb else "")
     )
     prof = profile_generation()
     record["profile_generation"] = prof
@@ -500,7 +667,10 @@ def run_bench(
             f"{imp['targets_s'][key]:g} s)"
         )
     if optimisation:
-        opt = optimisation_timing(optimisation, repeats=max(1, repeats // 2), jobs=(1, 2))
+        opt = optimisation_timing(
+            optimisation, repeats=max(1, repeats // 2), jobs=(1, 2), uncertainty=uncertainty
+        )
+        analysed = opt.pop("uncertainty", None)
         record["optimisation"] = opt
         print(f"\nleg calibration, '{optimisation}' profile, median of {opt['repeats']}:")
         print(
@@ -520,6 +690,12 @@ def run_bench(
             print(
                 f"      validate over the front ({m['front_size']:.0f} designs): "
                 f"{m['validate_front_s']:.1f} s"
+            )
+        if analysed:
+            record["uncertainty"] = analysed
+            print(
+                f"\npedopt uncertainty of the first calibration: {analysed['wall_s']:.0f} s "
+                f"(analysis {analysed['analysis_s']:.0f} s, report {analysed['report_s']:.0f} s)"
             )
     record["machine"]["load_average_at_end"] = list(os.getloadavg())
     atomic_write_json(out, record)
@@ -554,28 +730,52 @@ def _row(r: dict[str, Any], batch: int) -> dict[str, Any]:
     return next(row for row in r["results"] if row["batch"] == batch)
 
 
-def performance_section(rec: dict[str, Any]) -> str:
-    """The performance page's generated block, written from a bench record (results.json)."""
+def _same_run(row: dict[str, Any], *, then: str = "") -> str:
+    """The same-run ratio cell: the previous kernel's time over the current one's."""
+    if "speedup_vs_previous" not in row:
+        return "-"
+    return f"{row['speedup_vs_previous']:.2f}x, same run{then}"
+
+
+def _other_run(rec: dict[str, Any], key: str, unit: str = "s") -> str:
+    """The previous record's figure, which was not measured beside this one."""
+    before = rec.get("previous_record", {})
+    if key not in before:
+        return "-"
+    value = before[key] / 60 if unit == "min" else before[key]
+    version = (
+        f", numerics version {before['numerics_version']}" if "numerics_version" in before else ""
+    )
+    return f"previous record, another run ({before['started']}{version}): {value:.1f} {unit}"
+
+
+def _paragraph(text: str, *, bullet: bool = False) -> list[str]:
+    """Prose wrapped for the page's source (a table's rows are left as they are)."""
+    return textwrap.wrap(
+        text,
+        width=88,
+        initial_indent="- " if bullet else "",
+        subsequent_indent="  " if bullet else "",
+        break_long_words=False,
+        break_on_hyphens=False,
+    )
+
+
+def _difference(r: dict[str, Any]) -> str:
+    value = r.get("moment_rms_difference_pct_vs_previous")
+    return "-" if value is None else f"{value:.3f} %"
+
+
+def _simulator_table(rec: dict[str, Any]) -> list[str]:
     sims = rec["simulator"]
     batches = [row["batch"] for row in sims[0]["results"]]
     top = batches[-1]
     lines = [
-        SECTION_HEADING,
-        "",
-        "Written by `pedopt bench --readme` from `benchmarks/results.json`, which `make bench`",
-        f"wrote on {rec['started']} ({rec['machine']['cpus']} cores, shared; load average",
-        f"{_load(rec)}). Simulator figures are medians of {sims[0]['repeats']} interleaved",
-        "repeats, each simulation at the step shown to the corridor's end plus 2 mm. The",
-        f"previous kernel, {PREVIOUS_KERNEL},",
-        "ran each batch right after the current one, so every ratio comes from the same run.",
-        "",
-        "**Simulator, design-simulations per second (numba engine, both cores):**",
-        "",
-        "| configuration | bodies | steps | "
+        "| configuration | bodies | step | steps | "
         + " | ".join(f"batch {b}" if b == batches[0] else str(b) for b in batches)
         + f" | previous kernel at {top} | speed-up at {top} | speed-up at 1 | "
-        "largest difference |",
-        "|---|" + "---|" * (len(batches) + 6),
+        "moment RMS difference |",
+        "|---|" + "---|" * (len(batches) + 7),
     ]
     for r in sims:
         name = (
@@ -583,40 +783,45 @@ def performance_section(rec: dict[str, Any]) -> str:
             if r["study"] in ("leg", "thigh")
             else (f"{r['configuration']} (example)")
         )
-        row = _row(r, top)
-        cells = [name, str(r["bodies"]), str(r["steps"])]
+        row, one = _row(r, top), _row(r, batches[0])
+        cells = [name, str(r["bodies"]), f"{r['dt_s']:g} s", str(r["steps"])]
         cells += [f"{_row(r, b)['designs_per_s']:.0f}" for b in batches]
-        cells += [
-            f"{row['previous_designs_per_s']:.0f}",
-            f"{row['speedup_vs_previous']:.2f}x",
-            f"{_row(r, batches[0])['speedup_vs_previous']:.2f}x",
-            f"{r['max_relative_difference_vs_previous']:.0e}",
-        ]
+        if "previous_designs_per_s" in row:
+            cells += [
+                f"{row['previous_designs_per_s']:.0f}",
+                f"{row['speedup_vs_previous']:.2f}x",
+                f"{one['speedup_vs_previous']:.2f}x",
+            ]
+        else:
+            cells += ["-"] * 3
+        cells.append(_difference(r))
         lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _targets_table(rec: dict[str, Any]) -> list[str]:
+    sims = rec["simulator"]
     mid = next((r for r in sims if r["configuration"] == "leg_mid_span"), sims[0])
-    one = _row(mid, batches[0])
+    batches = [row["batch"] for row in mid["results"]]
+    top, one = _row(mid, batches[-1]), _row(mid, batches[0])
     pb = rec["paper_budget"]
-    lines += [
-        "",
-        "The largest difference is the largest |current - previous| over the previous",
-        "kernel's largest value, over moment, ram force, restraint torques and energies of",
-        f"the batch of {top}: 0 means the same numbers to the last bit.",
-        "",
-        "**Against the targets of issue 14:**",
-        "",
-        "| figure | measured | target | met |",
-        "|---|---|---|---|",
-        f"| leg mid span, batch {top} | {_row(mid, top)['designs_per_s']:.0f} /s "
-        f"({_row(mid, top)['speedup_vs_previous']:.2f}x the previous kernel) | >= 3000 /s | "
-        f"{_met(_row(mid, top)['designs_per_s'], 3000, at_least=True)} |",
-        f"| one design alone (leg mid span, `simulate` of 1 design) | "
-        f"{one['median_s'] * 1e3:.2f} ms ({one['speedup_vs_previous']:.2f}x) | <= 1.5 ms | "
-        f"{_met(one['median_s'], 1.5e-3)} |",
+    t = TARGETS
+    lines = [
+        "| figure | measured | target | met | against the previous kernel |",
+        "|---|---|---|---|---|",
+        f"| leg mid span, batch {batches[-1]} | {top['designs_per_s']:.0f} /s | "
+        f">= {t['designs_per_s']:.0f} /s | "
+        f"{_met(top['designs_per_s'], t['designs_per_s'], at_least=True)} | {_same_run(top)} |",
+        f"| one design alone (leg mid span, `simulate` of {batches[0]} design) | "
+        f"{one['median_s'] * 1e3:.2f} ms | <= {t['one_design_s'] * 1e3:g} ms | "
+        f"{_met(one['median_s'], t['one_design_s'])} | {_same_run(one)} |",
         f"| the paper's leg budget, {pb['designs']} designs x {pb['configurations']} "
         f"configurations ({pb['simulations']} simulations, batches of {pb['batch']}) | "
         f"{pb['wall_s']:.1f} s ({pb['simulations_per_s']:.0f} /s; MADYMO at the paper's 9 s "
-        f"each: {pb['simulations'] * 9 / 3600:.0f} h) | <= 10 s | "
-        f"{_met(pb['wall_s'], 10)} |",
+        f"each: {pb['simulations'] * 9 / 3600:.0f} h) | <= {t['paper_budget_s']:g} s | "
+        f"{_met(pb['wall_s'], t['paper_budget_s'])} | "
+        + _same_run(pb, then=f": {pb['previous_wall_s']:.1f} s" if "previous_wall_s" in pb else "")
+        + " |",
     ]
     opt = rec.get("optimisation")
     if opt:
@@ -630,28 +835,121 @@ def performance_section(rec: dict[str, Any]) -> str:
             f"{m['nsga2_s']:.1f} s, checkpoints {m['io_s']:.1f} s, set-up, final tables and plots "
             f"{outputs:.1f} s; of DOE + NSGA-II, simulator {m['simulator_s']:.1f} s, "
             f"objectives {m['objectives_s']:.1f} s, Kriging, pymoo and bookkeeping "
-            f"{other:.1f} s | <= 40 s | {_met(m['wall_s'], 40)} |"
+            f"{other:.1f} s | <= {t['calibration_s']:g} s | "
+            f"{_met(m['wall_s'], t['calibration_s'])} | {_other_run(rec, 'calibration_s')} |"
         )
-        if "validate_front_s" in m:
+    unc = rec.get("uncertainty")
+    if unc:
+        stages = ", ".join(f"{k.removesuffix('_s')} {v:.0f} s" for k, v in unc["stages_s"].items())
+        lines.append(
+            f"| `make uncertainty-leg` once the default run exists: `pedopt uncertainty` "
+            f"(default profile, {unc['seeds']} seeds, `--jobs 1`) on the first calibration "
+            f"above, then its report | {unc['wall_s'] / 60:.1f} min ({unc['wall_s']:.0f} s: "
+            f"{stages}; report {unc['report_s']:.0f} s) | "
+            f"<= {t['uncertainty_s'] / 60:g} min | {_met(unc['wall_s'], t['uncertainty_s'])} | "
+            f"{_other_run(rec, 'uncertainty_s', 'min')} |"
+        )
+    imp = rec.get("impact")
+    if imp:
+        for key, what in (("single", "one strike"), ("front", "a front")):
+            r = imp[key]
+            target = imp["targets_s"][key]
             lines.append(
-                f"| `pedopt validate --design all` on that run ({m['front_size']:.0f} front "
-                f"members, test speed and 0.01 m/s, every configuration) | "
-                f"{m['validate_front_s']:.1f} s | < 60 s | {_met(m['validate_front_s'], 60)} |"
+                f"| the impact model, {what} ({r['designs']} design{'s' * (r['designs'] > 1)}"
+                f", {imp['duration_ms']:g} ms, median of {r['repeats']}) | "
+                f"{r['median_s']:.2f} s (standing {r['standing_s']:.2f} s + strike "
+                f"{r['strike_s']:.2f} s) | <= {target:g} s | {_met(r['median_s'], target)} | "
+                f"{_other_run(rec, f'impact_{key}_s')} |"
             )
-        j2 = opt["jobs"].get("2")
-        if j2:
-            lines.append(
-                f"| `--jobs 2` against `--jobs 1` | {j2['speedup_vs_jobs1']:.2f}x "
-                f"({j2['median']['wall_s']:.1f} s) | - | - |"
-            )
+    return lines
+
+
+def _also_measured(rec: dict[str, Any]) -> list[str]:
+    opt = rec.get("optimisation")
+    if not opt:
+        return []
+    m = opt["jobs"]["1"]["median"]
+    lines = []
+    if "validate_front_s" in m:
+        lines += _paragraph(
+            f"`pedopt validate --design all` on the calibration ({m['front_size']:.0f} front "
+            f"members, test speed and 0.01 m/s, every configuration): "
+            f"{m['validate_front_s']:.1f} s (an earlier target, under a minute: "
+            f"{_met(m['validate_front_s'], 60)}).",
+            bullet=True,
+        )
+    j2 = opt["jobs"].get("2")
+    if j2:
+        lines += _paragraph(
+            f"The calibration with `--jobs 2` against `--jobs 1`: "
+            f"{j2['speedup_vs_jobs1']:.2f}x ({j2['median']['wall_s']:.1f} s).",
+            bullet=True,
+        )
+    return ["", "Also measured:", "", *lines] if lines else []
+
+
+def performance_section(rec: dict[str, Any]) -> str:
+    """The performance page's generated block, written from a bench record (results.json).
+
+    A figure the record does not hold (an older record's, or one the run skipped) is "-".
+    """
+    sims = rec["simulator"]
+    top = sims[0]["results"][-1]["batch"]
+    prev_dt = sims[0].get("previous_dt_s")
+    version = (
+        f" under numerics version {rec['numerics_version']}" if "numerics_version" in rec else ""
+    )
+    step = f", at its own step of {prev_dt:g} s" if prev_dt else ""
+    lines = [
+        SECTION_HEADING,
+        "",
+        *_paragraph(
+            "Written by `pedopt bench --readme` from `benchmarks/results.json`, which "
+            f"`make bench` wrote on {rec['started']}{version} ({rec['machine']['cpus']} "
+            f"cores, shared; load average {_load(rec)}). Simulator figures are medians of "
+            f"{sims[0]['repeats']} interleaved repeats, each simulation at the step shown to "
+            "the corridor's end plus 2 mm. The previous kernel, "
+            f"{sims[0].get('previous_kernel', PREVIOUS_KERNEL)}, ran each batch right after "
+            f"the current one{step}, so every speed-up (its time over the current kernel's "
+            "to the same travel) comes from the same run."
+        ),
+        "",
+        "**Simulator, design-simulations per second (numba engine, both cores):**",
+        "",
+        *_simulator_table(rec),
+        "",
+        *_paragraph(
+            "The moment RMS difference is the RMS of the current kernel's segment moment "
+            "minus the previous kernel's, over the previous kernel's samples (the current "
+            "curve interpolated to its deflections where the two sample differently), in % "
+            "of the previous kernel's peak absolute moment: the largest over the batch of "
+            f"{top} designs. The previous kernel runs at its own step, so the two need not "
+            f"agree to the bit; its own step error is {PREVIOUS_KERNEL_ERROR}, so a "
+            "difference of that size is expected and is not by itself an error of either. "
+            '"-": not in this record.'
+        ),
+        "",
+        *_paragraph(
+            "**Against the targets of issue 24** (the ratio is the previous kernel's time "
+            "over the current one's where both ran in this bench; where the previous kernel "
+            "cannot be plugged into the pipeline, the figure of the record this one "
+            "replaced, from another run on a possibly differently loaded machine, not a "
+            "same-run ratio):"
+        ),
+        "",
+        *_targets_table(rec),
+        *_also_measured(rec),
+    ]
     ref = rec.get("numpy_reference")
     if ref:
         rates = ", ".join(f"{row['designs_per_s']:.1f}" for row in ref["results"])
+        batches = ", ".join(str(row["batch"]) for row in ref["results"])
         lines += [
             "",
-            "The numpy reference engine (vectorised over the batch; one run, not a median)",
-            f"reaches {rates} designs/s at batches {', '.join(map(str, batches))} on leg mid",
-            "span.",
+            *_paragraph(
+                "The numpy reference engine (vectorised over the batch; one run, not a "
+                f"median) reaches {rates} designs/s at batches {batches} on leg mid span."
+            ),
         ]
     prof = rec.get("profile_generation")
     if prof:

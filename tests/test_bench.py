@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import tomllib
@@ -16,6 +17,9 @@ from pedopt import bench
 from pedopt.bench import profile_generation, simulator_throughput
 from pedopt.config import repo_root
 from pedopt.errors import UserError
+from pedopt.sim.simulate import simulate
+from pedopt.sim.types import SimOptions
+from pedopt.study import load_study
 
 # a batch of n designs "takes" 4 ms + 1 ms per design, times a factor per repeat
 FACTORS = (1.0, 3.0, 1.2)  # the median repeat is the third: 1.2 x
@@ -103,7 +107,8 @@ def test_profile_names_the_simulator():
 
 @pytest.fixture
 def stubbed_both(monkeypatch):
-    """The current kernel takes 4 ms + 1 ms per design, the previous one three times that."""
+    """The current kernel takes 4 ms + 1 ms per design, the previous one three times that;
+    the previous kernel's moment is the current one's less 1 Nm on a 0-100 Nm curve."""
     clock = FakeClock()
     calls: list[tuple[str, int]] = []
 
@@ -112,12 +117,12 @@ def stubbed_both(monkeypatch):
             n = chars.n_designs
             calls.append((kind, n))
             clock.now += (0.004 + 0.001 * n) * factor
+            moment = np.tile([0.0, 50.0, 100.0], (n, 1)) + (1.0 if kind == "new" else 0.0)
             return SimpleNamespace(
                 status=np.zeros(n, dtype=np.int8),
-                **{
-                    f: np.full((n, 3), 1.0 if kind == "new" else 1.0 + 1e-12)
-                    for f in ("moment", "ram_force", "elastic", "damping", "energy")
-                },
+                time=np.array([0.0, 1e-4, 2e-4]),
+                deflection=np.tile([0.0, 1e-4, 2e-4], (n, 1)),
+                moment=moment,
             )
 
         return run
@@ -153,15 +158,16 @@ def test_previous_kernel_is_timed_right_after_the_current_one(stubbed_both):
         assert rows[n]["previous_median_s"] == pytest.approx(3 * (0.004 + 0.001 * n), rel=1e-9)
         assert rows[n]["speedup_vs_previous"] == pytest.approx(3.0, rel=1e-9)
         assert rows[n]["previous_designs_per_s"] == pytest.approx(n / (3 * (0.004 + 0.001 * n)))
-    # the outputs compared: 1 against 1 + 1e-12, relative to the previous kernel's values
-    assert r["max_relative_difference_vs_previous"] == pytest.approx(1e-12 / (1 + 1e-12))
+    # the moment curves compared: 1 Nm everywhere on the previous kernel's 100 Nm peak
+    assert r["moment_rms_difference_pct_vs_previous"] == pytest.approx(1.0)
+    assert r["previous_dt_s"] == bench.PREVIOUS_DT_S
 
 
 def test_without_the_previous_kernel_the_current_one_is_timed_alone(
     stubbed_both, monkeypatch, tmp_path, capsys
 ):
     """An installed package has no benchmarks/: the bench says so and quotes no ratio."""
-    monkeypatch.setattr(bench, "PREVIOUS_KERNEL_FILE", tmp_path / "kernel_v1.py")
+    monkeypatch.setattr(bench, "PREVIOUS_KERNEL_DIR", tmp_path / "kernel_v2")
     r = simulator_throughput("thigh_mid_span", batch_sizes=(1, 8), repeats=1, previous=True)
     assert [kind for kind, _ in stubbed_both] == ["new"] * 3
     assert not any("previous" in key for row in r["results"] for key in row)
@@ -172,25 +178,92 @@ def test_without_the_previous_kernel_the_current_one_is_timed_alone(
 def test_previous_kernel_lives_in_the_checkout_not_the_package():
     import importlib.util
 
-    assert importlib.util.find_spec("pedopt.sim.kernel_v1") is None
-    assert bench.PREVIOUS_KERNEL_FILE == repo_root() / "benchmarks" / "kernel_v1.py"
+    assert importlib.util.find_spec("pedopt.sim.kernel_v2") is None
+    assert bench.PREVIOUS_KERNEL_DIR == repo_root() / "benchmarks" / "kernel_v2"
     assert bench.has_previous_kernel()
     project = tomllib.loads((repo_root() / "pyproject.toml").read_text())
     include = project["tool"]["setuptools"]["packages"]["find"]["include"]
     assert include == ["pedopt*"], "benchmarks/ must stay out of the shipped packages"
-    # loading it compiles nothing; it is the frozen engine with its own entry point
+    # loading it compiles nothing; it is the frozen engine, a package of its own
     module = bench._previous_kernel()
-    assert Path(module.__file__) == bench.PREVIOUS_KERNEL_FILE
+    assert Path(module.__file__) == bench.PREVIOUS_KERNEL_DIR / "kernel.py"
+    assert module.__package__ == "pedopt_benchmarks_kernel_v2"
+    assert Path(module.kernel_contact.__file__).parent == bench.PREVIOUS_KERNEL_DIR
     assert callable(module.run) and module.available()
 
 
-def test_max_relative_difference_sees_nans_and_scale():
-    a = np.array([[1.0, np.nan], [4.0, -2.0]])
-    assert bench.max_relative_difference(a, a.copy()) == 0.0
-    assert bench.max_relative_difference(a, a + 0.4) == pytest.approx(0.1)
-    b = a.copy()
-    b[0, 0] = np.nan
-    assert bench.max_relative_difference(a, b) == math.inf
+def test_previous_options_are_its_own_step_at_whole_samples():
+    options = SimOptions(travel=0.04, dt=2.5e-5, output_interval=7.5e-5, engine="numba")
+    before = bench.previous_options(options)
+    assert before.dt == bench.PREVIOUS_DT_S == 1e-5
+    assert before.output_interval == pytest.approx(7e-5)  # 7.5 of its steps, rounded down
+    assert dataclasses.replace(before, dt=2.5e-5, output_interval=7.5e-5) == options
+    same = bench.previous_options(dataclasses.replace(options, output_interval=1e-4))
+    assert same.output_interval == pytest.approx(1e-4)
+
+
+def test_previous_kernel_runs_a_problem_at_its_own_step():
+    study = load_study("thigh")
+    rig = study.rigs["thigh_mid_span"]
+    chars = study.space.decode(study.space.table4())
+    # options of another step and sampling: the previous kernel keeps its own step
+    options = study.sim_options("thigh_mid_span", dt=2e-5, output_interval=6e-5, engine="numba")
+    old = bench.simulate_previous(rig, chars, options)
+    assert old.status.tolist() == [0] and old.force_channel == rig.spec.force_channel
+    np.testing.assert_allclose(np.diff(old.time), 6e-5)  # six of its 1e-5 s steps
+    assert old.deflection[0, -1] >= options.travel
+    new = simulate(rig, chars, study.sim_options("thigh_mid_span", engine="numba"))
+    # the same physics: the two agree to about the steps' own errors (hundredths of a %)
+    assert np.nanmax(np.abs(old.moment)) > 40.0
+    assert bench.moment_rms_difference_pct(new, old)[0] < 0.5
+
+
+def _curve(d_mm, moment) -> SimpleNamespace:
+    """A one-design result sampled at deflections ``d_mm`` (one sample per 0.1 ms)."""
+    d = np.atleast_2d(np.asarray(d_mm, float)) * 1e-3
+    return SimpleNamespace(
+        time=np.arange(d.shape[1]) * 1e-4, deflection=d, moment=np.atleast_2d(moment)
+    )
+
+
+def test_moment_difference_is_rms_in_percent_of_the_previous_peak():
+    d = np.arange(5.0)
+    old = _curve(d, [0.0, 50.0, 100.0, 50.0, 0.0])
+    # a constant offset of 2 Nm on a 100 Nm peak: 2 %
+    assert bench.moment_rms_difference_pct(_curve(d, old.moment + 2.0), old) == pytest.approx([2])
+    # RMS, not the largest difference: one sample 4 Nm off among four is 2 Nm RMS
+    old4 = _curve(d[:4], [0.0, 50.0, 100.0, 50.0])
+    off = _curve(d[:4], [0.0, 50.0, 104.0, 50.0])
+    assert bench.moment_rms_difference_pct(off, old4) == pytest.approx([2.0])
+    # the previous kernel's peak is the scale: the current one at twice the moment is off
+    # by the previous curve's own RMS, sqrt(15000 / 5) = 54.8 Nm on 100 Nm
+    doubled = _curve(d, 2 * old.moment)
+    assert bench.moment_rms_difference_pct(doubled, old) == pytest.approx([np.sqrt(3000)])
+
+
+def test_moment_difference_interpolates_to_the_previous_deflections():
+    # previous: 1 mm apart, 10 Nm/mm to 100 Nm; current: 0.5 mm apart, to 8 mm, 3 Nm higher
+    old = _curve(np.arange(11.0), 10 * np.arange(11.0))
+    half = np.arange(0.0, 8.01, 0.5)
+    new = _curve(half, 10 * half + 3.0)
+    # the line is interpolated exactly; 9 and 10 mm lie beyond the current curve, left out
+    assert bench.moment_rms_difference_pct(new, old) == pytest.approx([3.0])
+    # per design; a NaN tail (a design that stopped) is left out too
+    two = SimpleNamespace(
+        time=new.time,
+        deflection=np.vstack([new.deflection, new.deflection]),
+        moment=np.vstack([new.moment, 10 * half + 6.0]),
+    )
+    two.moment[1, -4:] = np.nan
+    olds = SimpleNamespace(
+        time=old.time,
+        deflection=np.vstack([old.deflection] * 2),
+        moment=np.vstack([old.moment] * 2),
+    )
+    assert bench.moment_rms_difference_pct(two, olds) == pytest.approx([3.0, 6.0])
+    # no deflection in common: not comparable
+    far = _curve(np.arange(20.0, 25.0), np.ones(5))
+    assert bench.moment_rms_difference_pct(far, _curve([0.0, 1.0], [0.0, 1.0]))[0] == math.inf
 
 
 def _record() -> dict:
@@ -209,13 +282,17 @@ def _record() -> dict:
         "study": "leg",
         "configuration": "leg_mid_span",
         "bodies": 4,
-        "steps": 2800,
+        "dt_s": 2.5e-5,
+        "steps": 1120,
         "repeats": 5,
         "results": rows,
-        "max_relative_difference_vs_previous": 0.0,
+        "previous_kernel": "the frozen one",
+        "previous_dt_s": 1e-5,
+        "moment_rms_difference_pct_vs_previous": 0.0712,
     }
     return {
         "started": "2026-12-15T03:00:00",
+        "numerics_version": 3,
         "machine": {
             "cpus": 2,
             "load_average_at_start": [1.25, 1, 1],
@@ -227,22 +304,33 @@ def _record() -> dict:
             "configurations": 3,
             "simulations": 20412,
             "batch": 1024,
-            "wall_s": 12.5,
-            "simulations_per_s": 1633.0,
+            "wall_s": 8.75,
+            "simulations_per_s": 2333.0,
+            "previous_wall_s": 17.5,
+            "speedup_vs_previous": 2.0,
         },
     }
 
 
 def test_performance_block_is_written_from_the_record(tmp_path):
     text = bench.performance_section(_record())
+    prose = " ".join(text.split())
     assert text.startswith(bench.SECTION_HEADING + "\n")
-    assert "load average\n1.2 at the start and 1.5 at the end" in text
-    assert "| leg_mid_span | 4 | 2800 | 500 | 3100 | 1033 | 3.00x | 3.00x | 0e+00 |" in text
+    assert "wrote on 2026-12-15T03:00:00 under numerics version 3" in prose
+    assert "load average 1.2 at the start and 1.5 at the end" in prose
+    ran = "The previous kernel, the frozen one, ran each batch right after the current one"
+    assert f"{ran}, at its own step of 1e-05 s," in prose
+    assert (
+        "| leg_mid_span | 4 | 2.5e-05 s | 1120 | 500 | 3100 | 1033 | 3.00x | 3.00x | 0.071 % |"
+        in text
+    )
     assert "tibia (example)" in text
-    # targets: 3100 /s meets 3000 /s; 2.0 ms alone misses 1.5 ms; 12.5 s misses 10 s
-    assert "| >= 3000 /s | yes |" in text
-    assert "| <= 1.5 ms | **no**: 1.33x the target |" in text
-    assert "| <= 10 s | **no**: 1.25x the target |" in text
+    # issue 24's targets, with the same-run ratio: 3100 /s meets 3000 /s; 2.0 ms alone
+    # misses 1.5 ms; the paper's budget, 8.75 s, misses 7 s by 1.25x
+    assert "| >= 3000 /s | yes | 3.00x, same run |" in text
+    assert "| 2.00 ms | <= 1.5 ms | **no**: 1.33x the target | 3.00x, same run |" in text
+    assert "| 8.8 s (2333 /s;" in text
+    assert "| <= 7 s | **no**: 1.25x the target | 2.00x, same run: 17.5 s |" in text
     page = tmp_path / "performance.md"
     before = f"# Performance\n\nkept\n\n{bench.BLOCK_BEGIN}\n"
     after = f"{bench.BLOCK_END}\n\n## After\nkept too\n"
@@ -253,6 +341,24 @@ def test_performance_block_is_written_from_the_record(tmp_path):
     assert out == before + text + after
     bench.write_performance_block(page, _record())  # a second run changes nothing
     assert page.read_text() == out
+
+
+def test_a_record_without_the_previous_kernel_shows_dashes():
+    rec = _record()
+    for sim in rec["simulator"]:
+        for key in ("previous_kernel", "previous_dt_s", "moment_rms_difference_pct_vs_previous"):
+            del sim[key]
+        sim["results"] = [
+            {k: v for k, v in row.items() if "previous" not in k} for row in sim["results"]
+        ]
+    for key in ("previous_wall_s", "speedup_vs_previous"):
+        del rec["paper_budget"][key]
+    text = bench.performance_section(rec)
+    assert "| leg_mid_span | 4 | 2.5e-05 s | 1120 | 500 | 3100 | - | - | - | - |" in text
+    assert (
+        "| >= 3000 /s | yes | - |" in text and "| <= 7 s | **no**: 1.25x the target | - |" in text
+    )
+    assert "at its own step" not in text and "under numerics version" in text
 
 
 def test_performance_block_needs_both_markers(tmp_path):
@@ -273,7 +379,7 @@ def test_the_shipped_performance_page_is_the_record_s():
     assert block == bench.performance_section(record)
 
 
-def test_performance_block_states_the_calibration_and_validation_targets():
+def _calibrated(record: dict) -> dict:
     median = {
         "wall_s": 38.0,
         "doe_s": 6.0,
@@ -285,14 +391,144 @@ def test_performance_block_states_the_calibration_and_validation_targets():
         "validate_front_s": 75.0,
         "front_size": 40.0,
     }
-    rec = _record() | {
+    return record | {
         "optimisation": {"profile": "default", "repeats": 1, "jobs": {"1": {"median": median}}}
     }
-    text = bench.performance_section(rec)
-    assert "| <= 40 s | yes |" in text
+
+
+def test_performance_block_states_the_calibration_and_validation_targets():
+    text = bench.performance_section(_calibrated(_record()))
+    assert "| <= 30 s | **no**: 1.27x the target | - |" in text  # no previous record
     assert "Kriging, pymoo and bookkeeping 11.0 s" in text
-    assert "(40 front members" in text and "| 75.0 s | < 60 s | **no**: 1.25x the target |" in text
+    prose = " ".join(text.split())
+    assert "(40 front members" in prose
+    assert "75.0 s (an earlier target, under a minute: **no**: 1.25x the target)" in prose
     assert "set-up, final tables and plots 0.0 s" in text
+
+
+def test_targets_quote_the_previous_record_where_no_same_run_ratio_exists():
+    rec = _calibrated(_record()) | {
+        "uncertainty": {
+            "wall_s": 270.0,
+            "analysis_s": 262.0,
+            "report_s": 8.0,
+            "seeds": 5,
+            "stages_s": {"seeds_s": 200.0, "sobol_s": 62.0},
+        },
+        "impact": {
+            "duration_ms": 35.0,
+            "targets_s": {"single": 2.0, "front": 60.0},
+            "single": {
+                "designs": 1,
+                "repeats": 3,
+                "median_s": 2.5,
+                "standing_s": 0.5,
+                "strike_s": 2.0,
+            },
+            "front": {
+                "designs": 150,
+                "repeats": 1,
+                "median_s": 18.0,
+                "standing_s": 3.0,
+                "strike_s": 15.0,
+            },
+        },
+        "previous_record": {
+            "started": "2026-12-01T10:00:00",
+            "calibration_s": 58.2,
+            "uncertainty_s": 600.0,
+            "impact_single_s": 2.1,
+        },
+    }
+    text = bench.performance_section(rec)
+    old = "previous record, another run (2026-12-01T10:00:00)"
+    assert f"| <= 30 s | **no**: 1.27x the target | {old}: 58.2 s |" in text
+    # 270 s is 4.5 minutes: within 5; the previous record's 600 s shown in minutes too
+    assert "| 4.5 min (270 s: seeds 200 s, sobol 62 s; report 8 s) | <= 5 min | yes |" in text
+    assert f"| <= 5 min | yes | {old}: 10.0 min |" in text
+    assert "5 seeds" in text
+    assert f"| <= 2 s | **no**: 1.25x the target | {old}: 2.1 s |" in text
+    # the previous record held no front timing
+    assert "| 18.00 s (standing 3.00 s + strike 15.00 s) | <= 60 s | yes | - |" in text
+
+
+def test_previous_record_is_read_before_it_is_replaced(tmp_path):
+    assert bench.previous_record(tmp_path / "none.json") is None
+    (tmp_path / "bad.json").write_text("{not json")
+    assert bench.previous_record(tmp_path / "bad.json") is None
+    rec = _calibrated(_record()) | {
+        "impact": {"single": {"median_s": 2.1}, "front": {"median_s": 18.4}},
+        "uncertainty": {"wall_s": 280.0},
+    }
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(rec))
+    assert bench.previous_record(path) == {
+        "path": str(path),
+        "started": "2026-12-15T03:00:00",
+        "numerics_version": 3,
+        "calibration_s": 38.0,
+        "uncertainty_s": 280.0,
+        "impact_single_s": 2.1,
+        "impact_front_s": 18.4,
+    }
+
+
+def test_uncertainty_timing_times_the_analysis_then_the_report(monkeypatch, tmp_path):
+    from pedopt import report
+    from pedopt.uncertainty import pipeline
+
+    clock = FakeClock()
+    seen = []
+
+    def analyse(run_dir, **kwargs):
+        seen.append((run_dir, kwargs["profile"], kwargs["jobs"]))
+        clock.now += 250.0
+        manifest = {"seeds": {"seeds": [1, 2, 3, 4, 5]}, "timings_s": {"seeds_s": 240.0}}
+        return SimpleNamespace(manifest=manifest)
+
+    def render(run_dir):
+        clock.now += 7.0
+
+    monkeypatch.setattr(pipeline, "run_uncertainty", analyse)
+    monkeypatch.setattr(report, "write_report", render)
+    monkeypatch.setattr(bench, "time", SimpleNamespace(perf_counter=clock.perf_counter))
+    r = bench.uncertainty_timing(tmp_path)
+    assert seen == [(tmp_path, "default", 1)]  # make uncertainty-leg's: default, --jobs 1
+    assert (r["wall_s"], r["analysis_s"], r["report_s"]) == (257.0, 250.0, 7.0)
+    assert r["seeds"] == 5 and r["stages_s"] == {"seeds_s": 240.0}
+
+
+@pytest.mark.parametrize(
+    ("words", "profile", "uncertainty"),
+    [
+        ([], "default", False),
+        (["--uncertainty"], "default", True),
+        (["--all"], "default", True),
+        (["--all", "--no-optimisation"], None, False),
+    ],
+)
+def test_bench_options_choose_the_calibration_and_uncertainty(
+    monkeypatch, tmp_path, words, profile, uncertainty
+):
+    from pedopt import cli
+
+    got = {}
+
+    def fake_run(out, cases, repeats, engine, optimisation, *, uncertainty):
+        got.update(optimisation=optimisation, uncertainty=uncertainty)
+
+    monkeypatch.setattr(bench, "run_bench", fake_run)
+    assert cli.main(["bench", "--out", str(tmp_path / "r.json"), *words]) == 0
+    assert got == {"optimisation": profile, "uncertainty": uncertainty}
+
+
+def test_uncertainty_without_the_calibration_is_refused(monkeypatch, tmp_path, capsys):
+    from pedopt import cli
+
+    monkeypatch.setattr(bench, "run_bench", lambda *a, **k: pytest.fail("ran"))
+    argv = ["bench", "--out", str(tmp_path / "r.json"), "--uncertainty", "--no-optimisation"]
+    assert cli.main(argv) == 2
+    assert "drop --no-optimisation" in capsys.readouterr().err
 
 
 def test_every_benched_study_loads_with_its_own_corridors():

@@ -381,7 +381,7 @@ def check_help(p: dict[str, Path], r: Result) -> None:
 
 
 def check_bench_help(p: dict[str, Path], r: Result) -> None:
-    assert "--all" in r.out and "--no-optimisation" in r.out
+    assert "--all" in r.out and "--no-optimisation" in r.out and "--uncertainty" in r.out
 
 
 def usage_error(command: str, fragment: str) -> Callable[[dict[str, Path], Result], None]:

@@ -20,7 +20,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--all",
         action="store_true",
-        help="all five configurations and every configuration of the example studies",
+        help="all five configurations and every configuration of the example studies, and "
+        "the uncertainty timing (--uncertainty)",
     )
     p.add_argument("--repeats", type=positive_int, default=5)
     p.add_argument("--engine", default="auto", choices=["auto", "numpy", "numba"])
@@ -33,7 +34,13 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-optimisation",
         action="store_true",
-        help="skip the calibration timing (simulator figures only)",
+        help="skip the calibration timing, and the uncertainty timing that needs it",
+    )
+    p.add_argument(
+        "--uncertainty",
+        action="store_true",
+        help="also time `pedopt uncertainty` (default profile, as make uncertainty-leg) on "
+        "the first calibration, once (minutes more)",
     )
     p.add_argument(
         "--readme",
@@ -59,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
         write_performance_block(REPO / PERFORMANCE_PAGE, json.loads(out.read_text()))
         print(f"{PERFORMANCE_PAGE}: the generated bench block written from {out}")
         return 0
+    if args.uncertainty and args.no_optimisation:
+        from pedopt.errors import UserError
+
+        raise UserError("--uncertainty analyses the bench's calibration; drop --no-optimisation")
     check_writable(args.out, option="--out")
     run_bench(
         Path(args.out),
@@ -66,5 +77,6 @@ def run(args: argparse.Namespace) -> int:
         args.repeats,
         args.engine,
         None if args.no_optimisation else args.optimisation_profile,
+        uncertainty=(args.uncertainty or args.all) and not args.no_optimisation,
     )
     return 0
