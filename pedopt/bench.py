@@ -136,9 +136,10 @@ def moment_rms_difference_pct(current: Any, previous: Any) -> np.ndarray:
     """Per design: RMS of current - previous segment moment, in % of the previous peak |moment|.
 
     Taken over the previous kernel's samples. Where the two results sample different times
-    the current moment is interpolated (linearly, in deflection) to the previous kernel's
-    deflections; samples outside the current curve's deflections, or NaN in either, are
-    left out. A design with no sample in common (or a zero peak) gives inf.
+    the current moment is interpolated (linearly, in deflection, which grows with time on
+    the bench's constant-speed rigs) to the previous kernel's deflections; samples outside
+    the current curve's deflections, or NaN in either, are left out. A design with no
+    sample in common (or a zero peak) gives inf.
     """
     same = np.array_equal(current.time, previous.time)
     out = np.empty(previous.moment.shape[0])
@@ -326,18 +327,24 @@ def _validate_front(run_dir: Path) -> tuple[float, int]:
 def uncertainty_timing(run_dir: Path) -> dict[str, Any]:
     """Wall time of ``pedopt uncertainty RUN_DIR`` with its defaults, as ``make
     uncertainty-leg`` runs it once the default run exists: the analysis (default profile,
-    the run's seed, ``--jobs 1``), then the report; and the analysis's own stage times."""
+    the run's seed, ``--jobs 1``), then the report; and the analysis's own stage times.
+
+    ``run_dir`` is a finished calibration (``execute``); the selected design's injury
+    moments, which ``pedopt optimise`` adds to its run, are computed first, untimed.
+    """
+    from pedopt.injury import injury_moments
     from pedopt.report import write_report
     from pedopt.uncertainty.pipeline import Progress, run_uncertainty
 
+    injury_moments(run_dir, "selected")
     t0 = time.perf_counter()
     result = run_uncertainty(run_dir, profile="default", jobs=1, progress=Progress(False))
     t1 = time.perf_counter()
     write_report(run_dir)
     t2 = time.perf_counter()
     return {
-        "what": "pedopt uncertainty on the bench's first default-profile leg calibration "
-        "(default analysis profile, --jobs 1), then its report",
+        "what": "pedopt uncertainty on the bench's first leg calibration (default analysis "
+        "profile, --jobs 1), then its report",
         "wall_s": t2 - t0,
         "analysis_s": t1 - t0,
         "report_s": t2 - t1,
@@ -387,13 +394,6 @@ def optimisation_timing(
                 execute(run)
                 wall = time.perf_counter() - t0
                 validate_s, front = _validate_front(run.dir)
-                if uncertainty and not analysed:
-                    print(
-                        "bench: pedopt uncertainty of that run (minutes)...",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                    analysed = uncertainty_timing(run.dir)
                 manifest = json.loads((run.dir / "manifest.json").read_text())
                 hit = next((h for h in run.history if h["best_f1"] <= 0.05), None)
                 t = manifest["timings_s"]
@@ -426,6 +426,13 @@ def optimisation_timing(
                         else None,
                     }
                 )
+                if uncertainty and not analysed:  # once, on the first run, while it exists
+                    print(
+                        "bench: pedopt uncertainty of that run (minutes)...",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    analysed = uncertainty_timing(run.dir)
     summary = {}
     for j, rows in runs.items():
         med = {

@@ -474,6 +474,7 @@ def test_previous_record_is_read_before_it_is_replaced(tmp_path):
 
 
 def test_uncertainty_timing_times_the_analysis_then_the_report(monkeypatch, tmp_path):
+    from pedopt import injury as injury_module
     from pedopt import report
     from pedopt.uncertainty import pipeline
 
@@ -489,11 +490,17 @@ def test_uncertainty_timing_times_the_analysis_then_the_report(monkeypatch, tmp_
     def render(run_dir):
         clock.now += 7.0
 
+    def injury(run_dir, design):
+        seen.append(("injury", run_dir, design))
+        clock.now += 3.0  # untimed: pedopt optimise's run has them already
+
+    monkeypatch.setattr(injury_module, "injury_moments", injury)
     monkeypatch.setattr(pipeline, "run_uncertainty", analyse)
     monkeypatch.setattr(report, "write_report", render)
     monkeypatch.setattr(bench, "time", SimpleNamespace(perf_counter=clock.perf_counter))
     r = bench.uncertainty_timing(tmp_path)
-    assert seen == [(tmp_path, "default", 1)]  # make uncertainty-leg's: default, --jobs 1
+    # make uncertainty-leg's analysis: default profile, --jobs 1, on a run with injury moments
+    assert seen == [("injury", tmp_path, "selected"), (tmp_path, "default", 1)]
     assert (r["wall_s"], r["analysis_s"], r["report_s"]) == (257.0, 250.0, 7.0)
     assert r["seeds"] == 5 and r["stages_s"] == {"seeds_s": 240.0}
 
