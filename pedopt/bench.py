@@ -21,6 +21,7 @@ import statistics
 import sys
 import textwrap
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -324,23 +325,24 @@ def _validate_front(run_dir: Path) -> tuple[float, int]:
     return time.perf_counter() - t0, int(result.frame["eval"].nunique())
 
 
-def uncertainty_timing(run_dir: Path) -> dict[str, Any]:
+def uncertainty_timing(run_dir: Path, render: Callable[[Path], object]) -> dict[str, Any]:
     """Wall time of ``pedopt uncertainty RUN_DIR`` with its defaults, as ``make
     uncertainty-leg`` runs it once the default run exists: the analysis (default profile,
     the run's seed, ``--jobs 1``), then the report; and the analysis's own stage times.
 
     ``run_dir`` is a finished calibration (``execute``); the selected design's injury
     moments, which ``pedopt optimise`` adds to its run, are computed first, untimed.
+    ``render`` writes the run's report (the command's, passed down: the report is the top
+    floor, which only commands import).
     """
     from pedopt.injury import injury_moments
-    from pedopt.report import write_report
     from pedopt.uncertainty.pipeline import Progress, run_uncertainty
 
     injury_moments(run_dir, "selected")
     t0 = time.perf_counter()
     result = run_uncertainty(run_dir, profile="default", jobs=1, progress=Progress(False))
     t1 = time.perf_counter()
-    write_report(run_dir)
+    render(run_dir)
     t2 = time.perf_counter()
     return {
         "what": "pedopt uncertainty on the bench's first leg calibration (default analysis "
@@ -354,14 +356,18 @@ def uncertainty_timing(run_dir: Path) -> dict[str, Any]:
 
 
 def optimisation_timing(
-    profile: str, repeats: int, jobs: tuple[int, ...], *, uncertainty: bool = False
+    profile: str,
+    repeats: int,
+    jobs: tuple[int, ...],
+    *,
+    uncertainty: Callable[[Path], object] | None = None,
 ) -> dict[str, Any]:
     """Wall time of a leg calibration split into DOE, NSGA-II and I/O, per --jobs value.
 
     Each finished run is then validated over its whole front (test speed and
     quasi-static); that wall time is recorded beside the calibration's. With
-    ``uncertainty`` the first run is also analysed once (:func:`uncertainty_timing`),
-    returned under ``"uncertainty"``.
+    ``uncertainty`` (the report renderer) the first run is also analysed once
+    (:func:`uncertainty_timing`), returned under ``"uncertainty"``.
 
     The evaluator's own records split the work further: time in the simulator and in
     the objectives (CFC filter, resampling, ratio), summed over its tasks.
@@ -426,13 +432,15 @@ def optimisation_timing(
                         else None,
                     }
                 )
-                if uncertainty and not analysed:  # once, on the first run, while it exists
+                if (
+                    uncertainty is not None and not analysed
+                ):  # once, on the first run, while it exists
                     print(
                         "bench: pedopt uncertainty of that run (minutes)...",
                         file=sys.stderr,
                         flush=True,
                     )
-                    analysed = uncertainty_timing(run.dir)
+                    analysed = uncertainty_timing(run.dir, uncertainty)
     summary = {}
     for j, rows in runs.items():
         med = {
@@ -618,14 +626,15 @@ def run_bench(
     engine: str,
     optimisation: str | None = None,
     *,
-    uncertainty: bool = False,
+    uncertainty: Callable[[Path], object] | None = None,
 ) -> dict[str, Any]:
     """Run the benchmarks and write them to ``out`` (JSON).
 
     ``cases`` are (study, configuration) pairs (see :func:`bench_cases`); each is timed
     against the previous kernel in the same run, as is the paper's budget. The record
     ``out`` held before is read first (:func:`previous_record`). ``uncertainty`` (with an
-    ``optimisation`` profile) also times the uncertainty analysis of the first calibration.
+    ``optimisation`` profile), the command's report renderer, also times the uncertainty
+    analysis of the first calibration and its report.
     """
     record: dict[str, Any] = {
         "machine": _machine(),

@@ -228,6 +228,7 @@ def write_baseline(results: list[Accuracy], made: str, path: Path = BASELINE) ->
     )
     lines = [header, ",".join(BASELINE_COLUMNS)]
     for r in results:
-        lines.append(f"{r.case},{r.speed:g},{r.dt:g},{r.rms_pct:.6g},{r.peak_pct:.6g}")
+        # the step in full: dt = "auto" gives divisions such as 1e-4 / 3
+        lines.append(f"{r.case},{r.speed:g},{r.dt!r},{r.rms_pct:.6g},{r.peak_pct:.6g}")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")

@@ -475,7 +475,6 @@ def test_previous_record_is_read_before_it_is_replaced(tmp_path):
 
 def test_uncertainty_timing_times_the_analysis_then_the_report(monkeypatch, tmp_path):
     from pedopt import injury as injury_module
-    from pedopt import report
     from pedopt.uncertainty import pipeline
 
     clock = FakeClock()
@@ -496,9 +495,8 @@ def test_uncertainty_timing_times_the_analysis_then_the_report(monkeypatch, tmp_
 
     monkeypatch.setattr(injury_module, "injury_moments", injury)
     monkeypatch.setattr(pipeline, "run_uncertainty", analyse)
-    monkeypatch.setattr(report, "write_report", render)
     monkeypatch.setattr(bench, "time", SimpleNamespace(perf_counter=clock.perf_counter))
-    r = bench.uncertainty_timing(tmp_path)
+    r = bench.uncertainty_timing(tmp_path, render)
     # make uncertainty-leg's analysis: default profile, --jobs 1, on a run with injury moments
     assert seen == [("injury", tmp_path, "selected"), (tmp_path, "default", 1)]
     assert (r["wall_s"], r["analysis_s"], r["report_s"]) == (257.0, 250.0, 7.0)
@@ -518,6 +516,7 @@ def test_bench_options_choose_the_calibration_and_uncertainty(
     monkeypatch, tmp_path, words, profile, uncertainty
 ):
     from pedopt import cli
+    from pedopt.report import write_report
 
     got = {}
 
@@ -526,7 +525,9 @@ def test_bench_options_choose_the_calibration_and_uncertainty(
 
     monkeypatch.setattr(bench, "run_bench", fake_run)
     assert cli.main(["bench", "--out", str(tmp_path / "r.json"), *words]) == 0
-    assert got == {"optimisation": profile, "uncertainty": uncertainty}
+    # the command passes its report renderer down when the analysis is timed
+    expected = write_report if uncertainty else None
+    assert got == {"optimisation": profile, "uncertainty": expected}
 
 
 def test_uncertainty_without_the_calibration_is_refused(monkeypatch, tmp_path, capsys):

@@ -71,12 +71,15 @@ def run(args: argparse.Namespace) -> int:
 
         raise UserError("--uncertainty analyses the bench's calibration; drop --no-optimisation")
     check_writable(args.out, option="--out")
+    from pedopt.report import write_report
+
+    timed = (args.uncertainty or args.all) and not args.no_optimisation
     run_bench(
         Path(args.out),
         bench_cases(args.configuration, args.all),
         args.repeats,
         args.engine,
         None if args.no_optimisation else args.optimisation_profile,
-        uncertainty=(args.uncertainty or args.all) and not args.no_optimisation,
+        uncertainty=write_report if timed else None,
     )
     return 0
