@@ -22,8 +22,6 @@ from pedopt.sim.forces import (
     friction_force,
     pwl_energy,
     pwl_odd_energy,
-    pwl_odd_with_slopes,
-    pwl_with_slopes,
     support_elastic_energy,
     support_normal_force,
 )
@@ -126,27 +124,68 @@ def _apply(gen: np.ndarray, inc: np.ndarray, force: tuple, lever: tuple) -> None
     gen[:, 2] += inc @ _cross(lever, force)
 
 
-def band_face(m: ImpactModel, t: float) -> np.ndarray:
-    """Y of each band's face at time t (the front moves along -Y at the set speed)."""
-    return m.y_front0 + m.band_offset - m.speed * t
+class _Table:
+    """:func:`pedopt.sim.forces.pwl_with_slopes` of one table, its segments laid out once.
+
+    The same clipped ramps summed in the same order (from ``0 * x``, then the extension),
+    so the same bits, but each operation runs on all segments at once: a strike reads its
+    tables every step on arrays of a few hundred numbers, where numpy's cost per call, not
+    the arithmetic, sets the time. A table (K, ...) of x's shape is read flat (no
+    broadcasting); a shared (K,) table (the knee slider's) is read against x (N,).
+    """
+
+    def __init__(self, xs: np.ndarray, slopes: np.ndarray, n: int) -> None:
+        lo = [0.0 * xs[0]] + [xs[k] for k in range(n - 1)]
+        shape = (n, -1) if xs.ndim > 1 else (n, 1)
+        self.lo = np.stack(lo).reshape(shape)
+        self.width = np.stack([xs[k] - lo[k] for k in range(n)]).reshape(shape)
+        self.slopes = np.stack([slopes[k] for k in range(n)]).reshape(shape)
+        self.last, self.slope_last = np.reshape(xs[n - 1], -1), self.slopes[-1]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        flat = x.reshape(-1)
+        ramps = flat - self.lo
+        np.maximum(ramps, 0.0, out=ramps)
+        np.minimum(ramps, self.width, out=ramps)
+        np.multiply(self.slopes, ramps, out=ramps)
+        acc = 0.0 * flat
+        for ramp in ramps:  # in the table's order, as the sum of segments adds them
+            np.add(acc, ramp, out=acc)
+        return (acc + self.slope_last * np.maximum(flat - self.last, 0.0)).reshape(x.shape)
 
 
 def contact_force(
-    m: ImpactModel, pen: np.ndarray, pmax: np.ndarray, shift: np.ndarray
+    tables: tuple[_Table, _Table, _Table], pen: np.ndarray, pmax: np.ndarray, shift: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Series skin-band force with hysteresis, and the unloading shift if pen is a new max.
 
     On unloading from pmax the unloading curve is shifted by ``shift`` so that it passes
     through the loading curve's point at pmax (a permanent set of the front); the force
-    never exceeds the loading curve. Returns (force, shift for a new maximum).
+    never exceeds the loading curve. ``tables``: the loading, unloading and backwards
+    unloading (force -> pen) tables. Returns (force, shift for a new maximum).
     """
-    k = m.load_x.shape[0]
-    f_load = pwl_with_slopes(pen, m.load_x, m.load_s, k)
-    f_unl = pwl_with_slopes(np.maximum(pen - shift, 0.0), m.unl_x, m.unl_s, k)
+    load, unload, unload_inv = tables
+    f_load = load(pen)
+    f_unl = unload(np.maximum(pen - shift, 0.0))
     loading = pen >= pmax
     force = (pen > 0) * np.where(loading, f_load, np.minimum(f_load, f_unl))
-    new_shift = pen - pwl_with_slopes(f_load, m.unl_y, m.unl_inv_s, k)
+    new_shift = pen - unload_inv(f_load)
     return force, np.where(loading, new_shift, shift)
+
+
+@dataclass(frozen=True)
+class JointEnds:
+    """Each joint's points on its bodies A and B, and what the joint laws read of them."""
+
+    pa: tuple  # (y, z) pairs of (J, N): position, velocity and lever on A, then on B
+    va: tuple
+    la: tuple
+    pb: tuple
+    vb: tuple
+    lb: tuple
+    cs_a: tuple  # cos and sin of A's angle
+    phi: np.ndarray  # phi_B - phi_A
+    rate: np.ndarray
 
 
 def joint_forces(
@@ -160,9 +199,33 @@ def joint_forces(
     """
     pa, va, la = _points(q, v, cs, m.ja, m.ra)
     pb, vb, lb = _points(q, v, cs, m.jb, m.rb)
+    phi, rate = q[m.jb, 2] - q[m.ja, 2], v[m.jb, 2] - v[m.ja, 2]
+    ends = JointEnds(pa, va, la, pb, vb, lb, (cs[0][m.ja], cs[1][m.ja]), phi, rate)
+    return _joint_laws(m, ends, *_joint_tables(m), m.inc_a - m.inc_b, broken, o, gen)
+
+
+def _joint_tables(m: Any) -> tuple[_Table, _Table | None]:
+    """The restraints' loading tables and the knee slider's (None without a slider)."""
+    restraint = _Table(m.r_x, m.r_slope, m.r_x.shape[0])
+    slider = _Table(m.shear_x, m.shear_s, m.shear_x.size) if m.slider >= 0 else None
+    return restraint, slider
+
+
+def _joint_laws(
+    m: Any,
+    e: JointEnds,
+    restraint: _Table,
+    slider: _Table | None,
+    inc_ab: np.ndarray,
+    broken: np.ndarray,
+    o: Options,
+    gen: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """:func:`joint_forces` at the joints' points ``e``; ``inc_ab`` is m.inc_a - m.inc_b."""
+    pa, va, la, pb, vb, lb = e.pa, e.va, e.la, e.pb, e.vb, e.lb
     d = (pb[0] - pa[0], pb[1] - pa[1])
     dd = (vb[0] - va[0], vb[1] - va[1])
-    c, sn = cs[0][m.ja], cs[1][m.ja]
+    c, sn = e.cs_a
     ay, az = m.axis[:, 0:1], m.axis[:, 1:2]
     ax = (c * ay - sn * az, sn * ay + c * az)
     nr = (-ax[1], ax[0])
@@ -175,20 +238,20 @@ def joint_forces(
     c = (np.where(b, m.res_c, m.pin_c) if any_broken else m.pin_c) * o.damping
     fs = k * shear + c * shear_rate
     fa = k * axial + c * axial_rate
-    if m.slider >= 0:
+    if slider is not None:
         j = m.slider
-        slide = pwl_odd_with_slopes(shear[j], m.shear_x, m.shear_s, m.shear_x.size)
+        slide = np.sign(shear[j]) * slider(np.abs(shear[j]))  # pwl_odd_with_slopes
         fs[j] = np.where(b[j], fs[j], slide + m.shear_c * o.damping * shear_rate[j])
     f_on_a = (fs * nr[0] + fa * ax[0], fs * nr[1] + fa * ax[1])
-    _apply(gen, m.inc_a - m.inc_b, f_on_a, (0.0, 0.0))
+    # at the joint point itself: no torque of its own (the levers' torques follow)
+    gen[:, 0] += inc_ab @ f_on_a[0]
+    gen[:, 1] += inc_ab @ f_on_a[1]
     # torques: levers on A and B, and d x F on A as the law lives in A's frame (zero for
     # an isotropic pin)
     gen[:, 2] += m.inc_a @ (_cross(la, f_on_a) + _cross(d, f_on_a)) - m.inc_b @ _cross(lb, f_on_a)
 
-    phi = q[m.jb, 2] - q[m.ja, 2]
-    rate = v[m.jb, 2] - v[m.ja, 2]
-    kk = m.r_x.shape[0]
-    m_el = pwl_odd_with_slopes(phi, m.r_x, m.r_slope, kk)
+    phi, rate = e.phi, e.rate
+    m_el = np.sign(phi) * restraint(np.abs(phi))  # pwl_odd_with_slopes
     m_d = damping_torque(rate, m.r_c, m.r_limit, m.exponent) * o.damping
     if any_broken:  # a fractured joint keeps only the residual soft-tissue restraint
         m_el = np.where(b, m.res_bend_k * phi, m_el)
@@ -198,42 +261,123 @@ def joint_forces(
     return phi, m_el, m_d, shear, axial
 
 
+class Plan:
+    """One model's evaluations under one set of options, with what they share derived once.
+
+    A strike evaluates its model thousands of times on arrays of a few hundred numbers,
+    where numpy's cost per call, not the arithmetic, sets the time: so the tables, the
+    lever columns, the band limits of each facet and the gravity load are laid out here
+    once, and the joints' ends, the sole and the skin facets are placed together (one
+    gather, one set of operations). Each value is computed by the same operations in the
+    same order as the laws place them point set by point set, so the bits do not change.
+    """
+
+    def __init__(self, m: ImpactModel, o: Options) -> None:
+        self.m, self.o = m, o
+        nj, ns = m.ja.size, m.sole.shape[0]
+        foot = np.full(ns, m.n_bodies - 1)
+        self.vehicle = bool(o.vehicle and m.p_facet.size)
+        bodies, levers = [m.ja, m.jb, foot], [m.ra, m.rb, m.sole]
+        if self.vehicle:
+            bodies.append(m.f_body[m.p_facet])
+            levers.append(m.f_r[m.p_facet])
+            self.band_lo = m.band_lo[m.p_band, None]
+            self.band_hi = m.band_hi[m.p_band, None]
+            # the bands' faces at t = 0 (the front moves along -Y at the set speed)
+            self.face0 = (m.y_front0 + m.band_offset)[m.p_band, None]
+            k = m.load_x.shape[0]
+            self.contact = (
+                _Table(m.load_x, m.load_s, k),
+                _Table(m.unl_x, m.unl_s, k),
+                _Table(m.unl_y, m.unl_inv_s, k),
+            )
+        self.body = np.concatenate(bodies)
+        r = np.concatenate(levers)
+        self.ry, self.rz = r[:, 0:1], r[:, 1:2]
+        self.a, self.b = slice(0, nj), slice(nj, 2 * nj)
+        self.sole, self.facets = slice(2 * nj, 2 * nj + ns), slice(2 * nj + ns, None)
+        self.joint_tables = _joint_tables(m)
+        self.inc_ab = m.inc_a - m.inc_b
+        self.gen0 = np.zeros((m.n_bodies, 3, m.n))
+        if o.gravity:
+            self.gen0[:, 1] += (m.mass * m.gravity)[:, None]
+        if o.anchor:
+            self.sole_rest = sole_rest_y(m, foot)[:, None]
+
+    def evaluate(self, s: State) -> Forces:
+        """All forces at state s (the one place the laws are applied)."""
+        m, o = self.m, self.o
+        q, v = s.q, s.v
+        n = q.shape[-1]
+        gen = self.gen0.copy()
+
+        # every point: world position, velocity and lever of r in its body's frame
+        body = self.body
+        c, sn = np.cos(q[:, 2]).take(body, 0), np.sin(q[:, 2]).take(body, 0)
+        qb, vb = q.take(body, 0), v.take(body, 0)
+        ry, rz = self.ry, self.rz
+        ly, lz = c * ry - sn * rz, sn * ry + c * rz
+        w = vb[:, 2]
+        py, pz = qb[:, 0] + ly, qb[:, 1] + lz
+        vy, vz = vb[:, 0] - w * lz, vb[:, 1] + w * ly
+
+        a, b = self.a, self.b
+        ends = JointEnds(
+            (py[a], pz[a]),
+            (vy[a], vz[a]),
+            (ly[a], lz[a]),
+            (py[b], pz[b]),
+            (vy[b], vz[b]),
+            (ly[b], lz[b]),
+            (c[a], sn[a]),
+            qb[b, 2] - qb[a, 2],
+            vb[b, 2] - vb[a, 2],
+        )
+        phi, m_el, m_d, shear, axial = _joint_laws(
+            m, ends, *self.joint_tables, self.inc_ab, s.broken, o, gen
+        )
+
+        # ground under the sole: unilateral penalty and regularised Coulomb friction
+        so = self.sole
+        normal = support_normal_force(pz[so], vz[so], m.ground_k, m.ground_c * o.damping, False)
+        if o.anchor:
+            tangent = -m.ground_k * (py[so] - self.sole_rest)
+        else:
+            tangent = friction_force(vy[so], normal, m.mu * o.friction, m.v_reg)
+        gen[-1, 0] += tangent.sum(0)
+        gen[-1, 1] -= normal.sum(0)
+        gen[-1, 2] += _cross((ly[so], lz[so]), (tangent, -normal)).sum(0)
+
+        # vehicle bands against the skin facets (series skin + band law, hysteresis)
+        if self.vehicle:
+            fa = self.facets
+            height = -pz[fa]
+            inband = (height >= self.band_lo) & (height <= self.band_hi)
+            pen = np.maximum(py[fa] - (self.face0 - m.speed * s.t), 0.0) * inband
+            force, shift = contact_force(self.contact, pen, s.pmax, s.shift)
+            gen[:, 0] -= m.inc_pair @ force
+            gen[:, 2] += m.inc_pair @ (lz[fa] * force)  # cross(lever, (-F, 0)) = lever_z F
+        else:
+            pen = force = shift = np.zeros((m.p_facet.size, n))
+        return Forces(gen, phi, m_el, m_d, shear, axial, pen, force, shift, normal)
+
+    def step(self, s: State, dt: float) -> tuple[State, Forces]:
+        """One semi-implicit Euler step; the forces of the step's start come back too."""
+        m, o = self.m, self.o
+        f = self.evaluate(s)
+        v = s.v + dt * f.gen * m.inv_mass
+        q = s.q + dt * v
+        marks = (s.broken, s.t_fracture, s.x_fracture, s.t_knee, s.x_knee)
+        if o.injuries:
+            marks = injuries.update(m, f, *marks, s.t)
+        work = s.work + dt * m.speed * f.contact.sum(0) if o.vehicle else s.work
+        pmax = np.maximum(s.pmax, f.pen)
+        return State(s.t + dt, q, v, pmax, f.shift, *marks, work), f
+
+
 def evaluate(m: ImpactModel, s: State, o: Options) -> Forces:
-    """All forces at state s (the one place the laws are applied)."""
-    q, v = s.q, s.v
-    n = q.shape[-1]
-    gen = np.zeros_like(q)
-    if o.gravity:
-        gen[:, 1] += (m.mass * m.gravity)[:, None]
-
-    cs = (np.cos(q[:, 2]), np.sin(q[:, 2]))
-    phi, m_el, m_d, shear, axial = joint_forces(m, q, v, cs, s.broken, o, gen)
-
-    # ground under the sole: unilateral penalty and regularised Coulomb friction
-    foot = np.full(m.sole.shape[0], m.n_bodies - 1)
-    ps, vs, ls = _points(q, v, cs, foot, m.sole)
-    normal = support_normal_force(ps[1], vs[1], m.ground_k, m.ground_c * o.damping, False)
-    if o.anchor:
-        tangent = -m.ground_k * (ps[0] - sole_rest_y(m, foot)[:, None])
-    else:
-        tangent = friction_force(vs[0], normal, m.mu * o.friction, m.v_reg)
-    gen[-1, 0] += tangent.sum(0)
-    gen[-1, 1] -= normal.sum(0)
-    gen[-1, 2] += _cross(ls, (tangent, -normal)).sum(0)
-
-    # vehicle bands against the skin facets (series skin + band law, hysteresis)
-    p_body = m.f_body[m.p_facet]
-    if o.vehicle and m.p_facet.size:
-        pf, _, lf = _points(q, v, cs, p_body, m.f_r[m.p_facet])
-        height = -pf[1]
-        inband = (height >= m.band_lo[m.p_band, None]) & (height <= m.band_hi[m.p_band, None])
-        pen = np.maximum(pf[0] - band_face(m, s.t)[m.p_band, None], 0.0) * inband
-        force, shift = contact_force(m, pen, s.pmax, s.shift)
-        gen[:, 0] -= m.inc_pair @ force
-        gen[:, 2] += m.inc_pair @ (lf[1] * force)  # cross(lever, (-F, 0)) = lever_z F
-    else:
-        pen = force = shift = np.zeros((m.p_facet.size, n))
-    return Forces(gen, phi, m_el, m_d, shear, axial, pen, force, shift, normal)
+    """All forces at state s (:meth:`Plan.evaluate`; a run of many keeps one plan)."""
+    return Plan(m, o).evaluate(s)
 
 
 def sole_rest_y(m: ImpactModel, foot: np.ndarray) -> np.ndarray:
@@ -243,32 +387,8 @@ def sole_rest_y(m: ImpactModel, foot: np.ndarray) -> np.ndarray:
 
 
 def step(m: ImpactModel, s: State, dt: float, o: Options) -> tuple[State, Forces]:
-    """One semi-implicit Euler step; the forces of the step's start come back too."""
-    f = evaluate(m, s, o)
-    v = s.v + dt * f.gen * m.inv_mass
-    q = s.q + dt * v
-    t = s.t + dt
-    marks = (s.broken, s.t_fracture, s.x_fracture, s.t_knee, s.x_knee)
-    if o.injuries:
-        marks = injuries.update(m, f, *marks, s.t)
-    work = s.work + dt * m.speed * f.contact.sum(0) if o.vehicle else s.work
-    return (
-        replace(
-            s,
-            t=t,
-            q=q,
-            v=v,
-            pmax=np.maximum(s.pmax, f.pen),
-            shift=f.shift,
-            broken=marks[0],
-            t_fracture=marks[1],
-            x_fracture=marks[2],
-            t_knee=marks[3],
-            x_knee=marks[4],
-            work=work,
-        ),
-        f,
-    )
+    """One semi-implicit Euler step (:meth:`Plan.step`; a run of many keeps one plan)."""
+    return Plan(m, o).step(s, dt)
 
 
 def energy(m: ImpactModel, s: State, o: Options) -> dict[str, np.ndarray]:

@@ -196,12 +196,13 @@ def run(
         ):
             rec[key].append(value)
 
+    plan = engine.Plan(m, o)
     for i in range(n_steps):
-        new, f = engine.step(m, s, dt, o)
+        new, f = plan.step(s, dt)
         if i % stride == 0:
             record(s, f)
         s = new
-    record(s, engine.evaluate(m, s, o))
+    record(s, plan.evaluate(s))
     hist = {k: np.stack(v) for k, v in rec.items()}
     return Strike(m, s, np.asarray(times), hist, dt)
 
