@@ -125,22 +125,27 @@ def _apply(gen: np.ndarray, inc: np.ndarray, force: tuple, lever: tuple) -> None
 
 
 class _Table:
-    """:func:`pedopt.sim.forces.pwl_with_slopes` of one table, its segments laid out once.
+    """:func:`pedopt.sim.forces.pwl_with_slopes` of tables, their segments laid out once.
 
     The same clipped ramps summed in the same order (from ``0 * x``, then the extension),
-    so the same bits, but each operation runs on all segments at once: a strike reads its
-    tables every step on arrays of a few hundred numbers, where numpy's cost per call, not
-    the arithmetic, sets the time. A table (K, ...) of x's shape is read flat (no
-    broadcasting); a shared (K,) table (the knee slider's) is read against x (N,).
+    so the same bits, but each operation runs on all segments (and all tables) at once: a
+    strike reads its tables every step on arrays of a few hundred numbers, where numpy's
+    cost per call, not the arithmetic, sets the time. Tables (K, ...) of x's shape are read
+    flat (no broadcasting), T of them from x (T, ...); a shared (K,) table (the knee
+    slider's) is read against x (N,).
     """
 
-    def __init__(self, xs: np.ndarray, slopes: np.ndarray, n: int) -> None:
-        lo = [0.0 * xs[0]] + [xs[k] for k in range(n - 1)]
-        shape = (n, -1) if xs.ndim > 1 else (n, 1)
-        self.lo = np.stack(lo).reshape(shape)
-        self.width = np.stack([xs[k] - lo[k] for k in range(n)]).reshape(shape)
-        self.slopes = np.stack([slopes[k] for k in range(n)]).reshape(shape)
-        self.last, self.slope_last = np.reshape(xs[n - 1], -1), self.slopes[-1]
+    def __init__(self, tables: list[tuple[np.ndarray, np.ndarray]], n: int) -> None:
+        def laid_out(rows: list[np.ndarray]) -> np.ndarray:
+            return np.stack(rows).reshape(n, -1 if rows[0].ndim else 1)
+
+        lo = [[0.0 * xs[0]] + [xs[k] for k in range(n - 1)] for xs, _ in tables]
+        widths = [[xs[k] - x0[k] for k in range(n)] for (xs, _), x0 in zip(tables, lo, strict=True)]
+        self.lo = np.concatenate([laid_out(x0) for x0 in lo], axis=1)
+        self.width = np.concatenate([laid_out(w) for w in widths], axis=1)
+        self.slopes = np.concatenate([laid_out(list(sl[:n])) for _, sl in tables], axis=1)
+        self.last = np.concatenate([np.reshape(xs[n - 1], -1) for xs, _ in tables])
+        self.slope_last = self.slopes[-1]
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         flat = x.reshape(-1)
@@ -155,18 +160,21 @@ class _Table:
 
 
 def contact_force(
-    tables: tuple[_Table, _Table, _Table], pen: np.ndarray, pmax: np.ndarray, shift: np.ndarray
+    tables: tuple[_Table, _Table], pen: np.ndarray, pmax: np.ndarray, shift: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Series skin-band force with hysteresis, and the unloading shift if pen is a new max.
 
     On unloading from pmax the unloading curve is shifted by ``shift`` so that it passes
     through the loading curve's point at pmax (a permanent set of the front); the force
-    never exceeds the loading curve. ``tables``: the loading, unloading and backwards
-    unloading (force -> pen) tables. Returns (force, shift for a new maximum).
+    never exceeds the loading curve. ``tables``: the loading and unloading tables (read
+    together), and the unloading table read backwards (force -> pen). Returns (force,
+    shift for a new maximum).
     """
-    load, unload, unload_inv = tables
-    f_load = load(pen)
-    f_unl = unload(np.maximum(pen - shift, 0.0))
+    curves, unload_inv = tables
+    x = np.empty((2,) + pen.shape)
+    x[0] = pen
+    np.maximum(np.subtract(pen, shift, out=x[1]), 0.0, out=x[1])
+    f_load, f_unl = curves(x)
     loading = pen >= pmax
     force = (pen > 0) * np.where(loading, f_load, np.minimum(f_load, f_unl))
     new_shift = pen - unload_inv(f_load)
@@ -175,16 +183,13 @@ def contact_force(
 
 @dataclass(frozen=True)
 class JointEnds:
-    """Each joint's points on its bodies A and B, and what the joint laws read of them."""
+    """What the joint laws read of each joint's points on its bodies A and B."""
 
-    pa: tuple  # (y, z) pairs of (J, N): position, velocity and lever on A, then on B
-    va: tuple
-    la: tuple
-    pb: tuple
-    vb: tuple
-    lb: tuple
-    cs_a: tuple  # cos and sin of A's angle
-    phi: np.ndarray  # phi_B - phi_A
+    d: np.ndarray  # (2, 2, J, N): B's point minus A's, position then velocity, (y, z) each
+    la: np.ndarray  # (2, J, N) (y, z) levers on A and on B
+    lb: np.ndarray
+    cs_a: np.ndarray  # (2, J, N) cos and sin of A's angle
+    phi: np.ndarray  # (J, N) phi_B - phi_A
     rate: np.ndarray
 
 
@@ -199,15 +204,17 @@ def joint_forces(
     """
     pa, va, la = _points(q, v, cs, m.ja, m.ra)
     pb, vb, lb = _points(q, v, cs, m.jb, m.rb)
+    d = np.stack(((pb[0] - pa[0], pb[1] - pa[1]), (vb[0] - va[0], vb[1] - va[1])))
     phi, rate = q[m.jb, 2] - q[m.ja, 2], v[m.jb, 2] - v[m.ja, 2]
-    ends = JointEnds(pa, va, la, pb, vb, lb, (cs[0][m.ja], cs[1][m.ja]), phi, rate)
+    cs_a = np.stack((cs[0][m.ja], cs[1][m.ja]))
+    ends = JointEnds(d, np.stack(la), np.stack(lb), cs_a, phi, rate)
     return _joint_laws(m, ends, *_joint_tables(m), m.inc_a - m.inc_b, broken, o, gen)
 
 
 def _joint_tables(m: Any) -> tuple[_Table, _Table | None]:
     """The restraints' loading tables and the knee slider's (None without a slider)."""
-    restraint = _Table(m.r_x, m.r_slope, m.r_x.shape[0])
-    slider = _Table(m.shear_x, m.shear_s, m.shear_x.size) if m.slider >= 0 else None
+    restraint = _Table([(m.r_x, m.r_slope)], m.r_x.shape[0])
+    slider = _Table([(m.shear_x, m.shear_s)], m.shear_x.size) if m.slider >= 0 else None
     return restraint, slider
 
 
@@ -221,44 +228,54 @@ def _joint_laws(
     o: Options,
     gen: np.ndarray,
 ) -> tuple[np.ndarray, ...]:
-    """:func:`joint_forces` at the joints' points ``e``; ``inc_ab`` is m.inc_a - m.inc_b."""
-    pa, va, la, pb, vb, lb = e.pa, e.va, e.la, e.pb, e.vb, e.lb
-    d = (pb[0] - pa[0], pb[1] - pa[1])
-    dd = (vb[0] - va[0], vb[1] - va[1])
-    c, sn = e.cs_a
-    ay, az = m.axis[:, 0:1], m.axis[:, 1:2]
-    ax = (c * ay - sn * az, sn * ay + c * az)
-    nr = (-ax[1], ax[0])
-    shear, axial = d[0] * nr[0] + d[1] * nr[1], d[0] * ax[0] + d[1] * ax[1]
-    shear_rate = dd[0] * nr[0] + dd[1] * nr[1]
-    axial_rate = dd[0] * ax[0] + dd[1] * ax[1]
+    """:func:`joint_forces` at the joints' points ``e``; ``inc_ab`` is m.inc_a - m.inc_b.
+
+    Pairs of like terms (y and z, position and velocity, shear and axial) are computed
+    as one array each, every term by the operations of its own formula.
+    """
+    d = e.d
+    on_y, on_z = e.cs_a * m.axis[:, 0:1], e.cs_a * m.axis[:, 1:2]  # [c ay, s ay], [c az, s az]
+    frame = np.empty((2,) + on_y.shape)  # A's normal nr, then its axis ax at the joint
+    nr, ax = frame
+    np.subtract(on_y[0], on_z[1], out=ax[0])  # c ay - s az
+    np.add(on_y[1], on_z[0], out=ax[1])  # s ay + c az
+    np.negative(ax[1], out=nr[0])
+    nr[1] = ax[0]
+    along = d[:, None] * frame[None]  # (position, velocity) x (nr, ax) x (y, z)
+    rel = along[:, :, 0] + along[:, :, 1]  # [[shear, axial], [their rates]]
     b = broken
     any_broken = b.any()
     k = np.where(b, m.res_k, m.pin_k) if any_broken else m.pin_k
     c = (np.where(b, m.res_c, m.pin_c) if any_broken else m.pin_c) * o.damping
-    fs = k * shear + c * shear_rate
-    fa = k * axial + c * axial_rate
+    f = k * rel[0] + c * rel[1]  # [shear force, axial force]
     if slider is not None:
         j = m.slider
-        slide = np.sign(shear[j]) * slider(np.abs(shear[j]))  # pwl_odd_with_slopes
-        fs[j] = np.where(b[j], fs[j], slide + m.shear_c * o.damping * shear_rate[j])
-    f_on_a = (fs * nr[0] + fa * ax[0], fs * nr[1] + fa * ax[1])
+        shear_j = rel[0, 0, j]
+        slide = np.sign(shear_j) * slider(np.abs(shear_j))  # pwl_odd_with_slopes
+        f[0, j] = np.where(b[j], f[0, j], slide + m.shear_c * o.damping * rel[1, 0, j])
+    f_on_a = f[0] * nr + f[1] * ax  # (y, z)
     # at the joint point itself: no torque of its own (the levers' torques follow)
     gen[:, 0] += inc_ab @ f_on_a[0]
     gen[:, 1] += inc_ab @ f_on_a[1]
     # torques: levers on A and B, and d x F on A as the law lives in A's frame (zero for
-    # an isotropic pin)
-    gen[:, 2] += m.inc_a @ (_cross(la, f_on_a) + _cross(d, f_on_a)) - m.inc_b @ _cross(lb, f_on_a)
+    # an isotropic pin); each lever x F as _cross: l_y F_z - l_z F_y
+    moments = np.empty((3,) + f_on_a.shape)
+    for i, lev in enumerate((e.la, d[0], e.lb)):
+        np.multiply(lev, f_on_a[::-1], out=moments[i])
+    cross = moments[:, 0] - moments[:, 1]
+    gen[:, 2] += m.inc_a @ (cross[0] + cross[1]) - m.inc_b @ cross[2]
 
     phi, rate = e.phi, e.rate
     m_el = np.sign(phi) * restraint(np.abs(phi))  # pwl_odd_with_slopes
-    m_d = damping_torque(rate, m.r_c, m.r_limit, m.exponent) * o.damping
+    m_d = damping_torque(rate, m.r_c, m.r_limit, m.exponent)
+    if not o.damping:  # (on, the factor would be 1: no bit would change)
+        m_d = m_d * o.damping
     if any_broken:  # a fractured joint keeps only the residual soft-tissue restraint
         m_el = np.where(b, m.res_bend_k * phi, m_el)
         m_d = np.where(b, m.res_bend_c * rate * o.damping, m_d)
     torque = m_el + m_d
     gen[:, 2] += m.inc_a @ torque - m.inc_b @ torque
-    return phi, m_el, m_d, shear, axial
+    return phi, m_el, m_d, rel[0, 0], rel[0, 1]
 
 
 class Plan:
@@ -287,9 +304,8 @@ class Plan:
             self.face0 = (m.y_front0 + m.band_offset)[m.p_band, None]
             k = m.load_x.shape[0]
             self.contact = (
-                _Table(m.load_x, m.load_s, k),
-                _Table(m.unl_x, m.unl_s, k),
-                _Table(m.unl_y, m.unl_inv_s, k),
+                _Table([(m.load_x, m.load_s), (m.unl_x, m.unl_s)], k),
+                _Table([(m.unl_y, m.unl_inv_s)], k),
             )
         self.body = np.concatenate(bodies)
         r = np.concatenate(levers)
@@ -313,25 +329,26 @@ class Plan:
 
         # every point: world position, velocity and lever of r in its body's frame
         body = self.body
-        c, sn = np.cos(q[:, 2]).take(body, 0), np.sin(q[:, 2]).take(body, 0)
-        qb, vb = q.take(body, 0), v.take(body, 0)
-        ry, rz = self.ry, self.rz
-        ly, lz = c * ry - sn * rz, sn * ry + c * rz
-        w = vb[:, 2]
-        py, pz = qb[:, 0] + ly, qb[:, 1] + lz
-        vy, vz = vb[:, 0] - w * lz, vb[:, 1] + w * ly
+        angle = q[:, 2]
+        turn = np.empty((2,) + angle.shape)
+        np.cos(angle, out=turn[0])
+        np.sin(angle, out=turn[1])
+        cs = turn.take(body, 1)  # (2, M, N)
+        qt, vt = q.transpose(1, 0, 2).take(body, 1), v.transpose(1, 0, 2).take(body, 1)
+        on_y, on_z = cs * self.ry, cs * self.rz  # [c ry, s ry], [c rz, s rz]
+        lever = np.empty_like(cs)
+        np.subtract(on_y[0], on_z[1], out=lever[0])  # c ry - s rz
+        np.add(on_y[1], on_z[0], out=lever[1])  # s ry + c rz
+        spun = vt[2] * lever  # [w ly, w lz]
+        pv = np.empty((4,) + cs.shape[1:])  # y, z, then their velocities
+        np.add(qt[:2], lever, out=pv[:2])
+        np.subtract(vt[0], spun[1], out=pv[2])
+        np.add(vt[1], spun[0], out=pv[3])
 
         a, b = self.a, self.b
+        d = (pv[:, b] - pv[:, a]).reshape((2, 2) + pv[:, a].shape[1:])
         ends = JointEnds(
-            (py[a], pz[a]),
-            (vy[a], vz[a]),
-            (ly[a], lz[a]),
-            (py[b], pz[b]),
-            (vy[b], vz[b]),
-            (ly[b], lz[b]),
-            (c[a], sn[a]),
-            qb[b, 2] - qb[a, 2],
-            vb[b, 2] - vb[a, 2],
+            d, lever[:, a], lever[:, b], cs[:, a], qt[2, b] - qt[2, a], vt[2, b] - vt[2, a]
         )
         phi, m_el, m_d, shear, axial = _joint_laws(
             m, ends, *self.joint_tables, self.inc_ab, s.broken, o, gen
@@ -339,24 +356,25 @@ class Plan:
 
         # ground under the sole: unilateral penalty and regularised Coulomb friction
         so = self.sole
-        normal = support_normal_force(pz[so], vz[so], m.ground_k, m.ground_c * o.damping, False)
+        depth, sink = pv[1, so], pv[3, so]
+        normal = support_normal_force(depth, sink, m.ground_k, m.ground_c * o.damping, False)
         if o.anchor:
-            tangent = -m.ground_k * (py[so] - self.sole_rest)
+            tangent = -m.ground_k * (pv[0, so] - self.sole_rest)
         else:
-            tangent = friction_force(vy[so], normal, m.mu * o.friction, m.v_reg)
+            tangent = friction_force(pv[2, so], normal, m.mu * o.friction, m.v_reg)
         gen[-1, 0] += tangent.sum(0)
         gen[-1, 1] -= normal.sum(0)
-        gen[-1, 2] += _cross((ly[so], lz[so]), (tangent, -normal)).sum(0)
+        gen[-1, 2] += _cross((lever[0, so], lever[1, so]), (tangent, -normal)).sum(0)
 
         # vehicle bands against the skin facets (series skin + band law, hysteresis)
         if self.vehicle:
             fa = self.facets
-            height = -pz[fa]
+            height = -pv[1, fa]
             inband = (height >= self.band_lo) & (height <= self.band_hi)
-            pen = np.maximum(py[fa] - (self.face0 - m.speed * s.t), 0.0) * inband
+            pen = np.maximum(pv[0, fa] - (self.face0 - m.speed * s.t), 0.0) * inband
             force, shift = contact_force(self.contact, pen, s.pmax, s.shift)
             gen[:, 0] -= m.inc_pair @ force
-            gen[:, 2] += m.inc_pair @ (lz[fa] * force)  # cross(lever, (-F, 0)) = lever_z F
+            gen[:, 2] += m.inc_pair @ (lever[1, fa] * force)  # cross(lever, (-F, 0)) = lever_z F
         else:
             pen = force = shift = np.zeros((m.p_facet.size, n))
         return Forces(gen, phi, m_el, m_d, shear, axial, pen, force, shift, normal)

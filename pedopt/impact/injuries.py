@@ -58,8 +58,9 @@ def update(
     moment = f.m_el + f.m_d
     hit = restraint_fractures(moment, m.injury_Nm) & ~broken
     theta, delta = valgus(f.phi[KNEE]), f.shear[KNEE]
-    crossed = np.stack(
-        knee_criteria(theta, delta, m.theta_c, m.delta_c, m.line_theta, m.line_delta)
+    crossed = np.empty((3,) + theta.shape, bool)  # (filled in place: np.stack costs more)
+    crossed[0], crossed[1], crossed[2] = knee_criteria(
+        theta, delta, m.theta_c, m.delta_c, m.line_theta, m.line_delta
     )
     intact = ~broken[KNEE]
     first = crossed & np.isnan(t_knee) & intact
