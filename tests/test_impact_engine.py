@@ -249,3 +249,50 @@ def test_restraint_damping_follows_the_full_scale_rate_limited_law(struck):
     # linear up to the limit, then c * limit * (rate / limit) ** 0.06: far below linear
     assert abs(f.m_d[j, 0]) == pytest.approx(c * limit * 10.0**0.06, rel=1e-9)
     assert abs(f.m_d[j, 0]) < 0.2 * c * 10.0 * limit
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def test_the_laid_out_tables_give_the_bits_of_the_segment_sum():
+    """A plan's tables (all segments at once) sum their ramps in pwl_with_slopes' order."""
+    from pedopt.sim.forces import pwl_odd_with_slopes, pwl_slopes, pwl_with_slopes
+
+    rng = np.random.default_rng(24)
+    k, p, n = 6, 40, 3
+    tables = []
+    for _ in range(2):
+        xs = np.cumsum(rng.uniform(1e-3, 2.0, (k, p, n)), axis=0)
+        ys = np.cumsum(rng.uniform(0.0, 5.0, (k, p, n)), axis=0)
+        tables.append((xs, pwl_slopes(xs, ys, k)))
+    # from below zero (the ramps clip) to beyond the last point (the extension)
+    x = rng.uniform(-1.0, 1.3, (2, p, n)) * tables[0][0][-1]
+    both = engine._Table(tables, k)(x)
+    for i, (xs, slopes) in enumerate(tables):
+        expected = pwl_with_slopes(x[i], xs, slopes, k)
+        assert _same_bits(engine._Table([(xs, slopes)], k)(x[i]), expected)
+        assert _same_bits(both[i], expected)
+    shared_x, shared_y = np.array([1e-3, 4e-3, 9e-3, 2e-2]), np.array([10.0, 30.0, 45.0, 90.0])
+    shared_s = pwl_slopes(shared_x, shared_y, 4)
+    shear = rng.uniform(-3e-2, 3e-2, 7)
+    expected = pwl_odd_with_slopes(shear, shared_x, shared_s, 4)
+    got = np.sign(shear) * engine._Table([(shared_x, shared_s)], 4)(np.abs(shear))
+    assert _same_bits(got, expected)
+
+
+def test_a_plan_places_the_joints_ends_as_the_point_by_point_laws_do(struck):
+    """The plan's one gather of every point gives joint_forces' joint laws to the bit."""
+    m, s = struck
+    st = strike.run(m, s, 2e-3)  # moving, loaded by the front
+    s = replace(st.final, broken=st.final.broken.copy())
+    s.broken[LEG_JOINTS[1]] = True  # one joint on its residual law too
+    o = engine.Options(vehicle=False, gravity=False)
+    f = engine.Plan(m, o).evaluate(s)
+    gen = np.zeros_like(s.q)
+    cs = (np.cos(s.q[:, 2]), np.sin(s.q[:, 2]))
+    alone = engine.joint_forces(m, s.q, s.v, cs, s.broken, o, gen)
+    for a, b in zip((f.phi, f.m_el, f.m_d, f.shear, f.axial), alone, strict=True):
+        assert _same_bits(np.ascontiguousarray(a), np.ascontiguousarray(b))
+    # no vehicle and no gravity: above the foot (where the sole acts) the joints are all
+    assert _same_bits(f.gen[:-1], gen[:-1])
