@@ -5,7 +5,8 @@ frame of their proximal body A (shear along A's normal, axial along A's axis), s
 knee's latero-medial shear slider is the same law with a soft shear characteristic. The
 force laws are those of :mod:`pedopt.sim.forces` (restraints, damping, facet contact,
 supports, friction); this module only places them. Semi-implicit Euler: v += dt a, then
-q += dt v.
+q += dt v. A :class:`Plan` lays out what a run's steps share once (a strike's time is
+numpy's cost per call on small arrays, not arithmetic).
 """
 
 from __future__ import annotations
@@ -254,7 +255,7 @@ def _joint_laws(
         slide = np.sign(shear_j) * slider(np.abs(shear_j))  # pwl_odd_with_slopes
         f[0, j] = np.where(b[j], f[0, j], slide + m.shear_c * o.damping * rel[1, 0, j])
     f_on_a = f[0] * nr + f[1] * ax  # (y, z)
-    # at the joint point itself: no torque of its own (the levers' torques follow)
+    # the forces at zero lever (the levers' torques follow below)
     gen[:, 0] += inc_ab @ f_on_a[0]
     gen[:, 1] += inc_ab @ f_on_a[1]
     # torques: levers on A and B, and d x F on A as the law lives in A's frame (zero for
@@ -268,7 +269,7 @@ def _joint_laws(
     phi, rate = e.phi, e.rate
     m_el = np.sign(phi) * restraint(np.abs(phi))  # pwl_odd_with_slopes
     m_d = damping_torque(rate, m.r_c, m.r_limit, m.exponent)
-    if not o.damping:  # (on, the factor would be 1: no bit would change)
+    if not o.damping:  # on, the factor is 1 and would change no bit
         m_d = m_d * o.damping
     if any_broken:  # a fractured joint keeps only the residual soft-tissue restraint
         m_el = np.where(b, m.res_bend_k * phi, m_el)
