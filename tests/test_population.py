@@ -123,9 +123,9 @@ def test_each_specimen_corridor_is_its_curve_with_the_stated_band(walk: dict) ->
 @pytest.mark.xfail(
     strict=True,
     reason="measured miss (docs/per-specimen.md): the analysis's verdict is local. A specimen's "
-    "selected design and its true design fit equally well (f1 0.40 % both) in different "
+    "selected design and its true design fit equally well (f1 0.41 % and 0.40 %) in different "
     "basins: the mid-span test is mirror-symmetric, so j1 trades with j4 and j2 with j3. "
-    "j1_stiffness_1, identified by 5 of 8 specimens, comes out 19 % above the truth's mean.",
+    "j1_stiffness_1, identified by 5 of 8 specimens, comes out 17 % above the truth's mean.",
 )
 def test_the_population_mean_of_identified_variables_is_the_truth(walk: dict) -> None:
     ident = pd.read_csv(walk["run"] / "identifiability_summary.csv")
