@@ -20,6 +20,7 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 import pytest
+from pymoo.core.population import Population
 
 from pedopt import cli
 from pedopt import io as pedopt_io
@@ -465,6 +466,29 @@ def test_a_checkpoint_of_the_earlier_format_resumes(tmp_path, quick, reference_r
     resumed = start_run("thigh", quick, resume=out, progress=driver.Progress(False))
     assert resumed.resume_point().startswith("resuming at generation 2 (")
     execute(resumed)
+    pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
+
+
+def test_the_checkpoint_leaves_out_the_doe_sampling_and_a_resume_rebuilds_it(
+    tmp_path, quick, reference_run, monkeypatch
+):
+    """algorithm.pkl holds no initial sampling (doe_state.json has those designs); a resume
+    rebuilds it from them, and a checkpoint that still holds it resumes as before."""
+    out = tmp_path / "run"
+    _stopped_at_generation(out, quick, monkeypatch, 2)
+    ckpt = out / "checkpoint"
+    assert pickle.loads((ckpt / "algorithm.pkl").read_bytes()).initialization.sampling is None
+    resumed = start_run("thigh", quick, resume=out, progress=driver.Progress(False))
+    sampling = resumed.algorithm.initialization.sampling
+    np.testing.assert_array_equal(sampling.get("X"), resumed.doe_state.X)
+    # the earlier format held a sampling: it is kept as it was (three rows here, to tell it
+    # from a rebuilt one), and pymoo never reads it again
+    full = pickle.loads((ckpt / "algorithm.pkl").read_bytes())
+    full.initialization.sampling = Population.new("X", resumed.doe_state.X[:3])
+    (ckpt / "algorithm.pkl").write_bytes(pickle.dumps(full))
+    old = start_run("thigh", quick, resume=out, progress=driver.Progress(False))
+    assert len(old.algorithm.initialization.sampling) == 3
+    execute(old)
     pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
 
 

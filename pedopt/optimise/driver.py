@@ -8,6 +8,7 @@ generator included, is pickled; the simulator is deterministic).
 
 from __future__ import annotations
 
+import copy
 import io
 import json
 import pickle
@@ -254,6 +255,28 @@ class Run:
         self._chunks.append([name, start, stop])
         return {self.ckpt / name: buf.getvalue()}
 
+    def _algorithm_bytes(self) -> bytes:
+        """The pymoo algorithm pickled without its initial sampling, the DOE population.
+
+        pymoo reads the sampling only to build the first generation, yet it is most of the
+        pickle (320 evaluated individuals of a default run's ~420 kB, ~8 of its ~11 ms at
+        every generation). It is the DOE's designs, which doe_state.json holds, so
+        :meth:`load_checkpoint` rebuilds it from there. A shallow copy leaves the live
+        algorithm untouched (a Ctrl-C during the pickle cannot strip it).
+        """
+        algorithm = self.algorithm
+        assert algorithm is not None
+        stripped = copy.copy(algorithm)
+        stripped.initialization = copy.copy(algorithm.initialization)
+        stripped.initialization.sampling = None
+        return pickle.dumps(stripped)
+
+    def _doe_sampling(self) -> Population:
+        """The DOE's designs as the NSGA-II initial population (unevaluated: pymoo sends
+        them through the evaluator, which answers them from the log)."""
+        assert self.doe_state is not None
+        return Population.new("X", np.asarray(self.doe_state.X, dtype=float))
+
     def save_checkpoint(self) -> None:
         t0 = time.perf_counter()
         chunks = len(self._chunks)
@@ -261,7 +284,7 @@ class Run:
         if self.doe_state is not None:
             files[self.ckpt / "doe_state.json"] = self._doe_json()
         if self.algorithm is not None:
-            files[self.ckpt / "algorithm.pkl"] = pickle.dumps(self.algorithm)
+            files[self.ckpt / "algorithm.pkl"] = self._algorithm_bytes()
         files[self.ckpt / "state.json"] = _json_bytes(
             {
                 "stage": self.stage,
@@ -372,6 +395,9 @@ class Run:
                 self.ckpt / "algorithm.pkl", lambda p: pickle.loads(p.read_bytes())
             )
             self.algorithm.problem = self.problem
+            # checkpoints before the sampling was left out hold it; leave theirs as it was
+            if self.algorithm.initialization.sampling is None and self.doe_state is not None:
+                self.algorithm.initialization.sampling = self._doe_sampling()
         self._checkpointed = self._state_in_words()
 
     # ---------------------------------------------------------------- stages
@@ -420,13 +446,10 @@ class Run:
     def _new_algorithm(self) -> NSGA2:
         g = self.settings.nsga2
         n_var = self.study.space.n_var
-        doe = self.doe_state
-        assert doe is not None
-        sampling = Population.new("X", np.asarray(doe.X, dtype=float))
         algorithm = NSGA2(
             pop_size=g.pop_size,
             n_offsprings=g.n_offsprings,
-            sampling=sampling,
+            sampling=self._doe_sampling(),
             crossover=SBX(prob=g.crossover_prob, eta=g.crossover_eta),
             mutation=PM(prob=1.0, prob_var=g.mutation_prob or 1.0 / n_var, eta=g.mutation_eta),
             eliminate_duplicates=g.eliminate_duplicates,
