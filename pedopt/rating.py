@@ -148,16 +148,75 @@ def cross_correlation(a: np.ndarray, b: np.ndarray) -> float:
     return float(r) if -1.0 <= r <= 1.0 else float(np.clip(r, -1.0, 1.0))
 
 
+# the magnitude score's DTW band, as the package sets it: 10 % of the curve's length
+_DTW_WINDOW_SHARE = 0.1
+# distinct (length, band) pairs kept: a default front's 537 ratings need 18 (lengths 500 minus
+# each rating's phase shift); one window of 500 samples is about 1 MB
+_DTW_WINDOWS_KEPT = 32
+
+
+@functools.lru_cache(maxsize=_DTW_WINDOWS_KEPT)
+def _sakoe_chiba_window(n_x: int, n_y: int, size: int) -> Any:
+    """dtwalign's Sakoe-Chiba window, built once per shape: it depends on nothing else, and
+    building its (n, n) mask and cell list cost ~1 ms of each ~8 ms rating. dtwalign only
+    reads it (its cost matrix writes to the cell list only for open-begin alignment, which
+    the package does not use)."""
+    from dtwalign.window import SakoechibaWindow
+
+    return SakoechibaWindow(n_x, n_y, size=size)
+
+
+@functools.cache
+def _magnitude_step_pattern() -> Any:
+    """The package's step pattern of the magnitude DTW (one step in x, in y, or in both)."""
+    from dtwalign.step_pattern import UserStepPattern
+
+    pattern_info = [
+        dict(indices=[(-1, 0), (0, 0)], weights=[1]),
+        dict(indices=[(0, -1), (0, 0)], weights=[1]),
+        dict(indices=[(-1, -1), (0, 0)], weights=[1]),
+    ]
+    return UserStepPattern(pattern_info, normalize_guide="none")
+
+
+def _warped(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The package's ``ISO18571._compute_magnitude(x, y, 0.1)`` (the DTW alignment of the
+    magnitude score), on a window and a step pattern built once."""
+    from dtwalign import dtw_low
+    from scipy.spatial.distance import cdist
+
+    size = int(np.ceil(_DTW_WINDOW_SHARE * x.shape[0]))
+    X = cdist(x[:, np.newaxis], y[:, np.newaxis], metric="sqeuclidean")
+    # size - 1: the package's own offset (the window keeps |i - j| <= size)
+    window = _sakoe_chiba_window(X.shape[0], X.shape[1], size - 1)
+    res = dtw_low(X, window=window, pattern=_magnitude_step_pattern())
+    return x[res.path[:, 0]], y[res.path[:, 1]]
+
+
 def _fast_iso_class(iso18571: type) -> type:
-    """The package's class with its phase search on :func:`cross_correlation`.
+    """The package's class with its phase search on :func:`cross_correlation` and its
+    magnitude DTW on a cached window (:func:`_warped`).
 
     The search itself is the package's (ISO 18571's order: shift left first, update on a
-    strictly greater correlation, least shift on ties). A test holds every score of this
-    class equal to the package's own on synthetic curves; the default front's 528 ratings
-    were checked equal as well.
+    strictly greater correlation, least shift on ties), and so is the magnitude score's
+    arithmetic. A test holds every score of this class equal to the package's own on
+    synthetic curves; the default front's 537 ratings were checked equal as well.
     """
 
     class FastISO18571(iso18571):
+        def magnitude_rating(self, ndigits: int = 3) -> float:
+            cae_ts_w, t_ts_w = _warped(self._cae_ts[:, 1], self._t_ts[:, 1])
+            e_mag = np.linalg.norm(cae_ts_w - t_ts_w, ord=1) / np.linalg.norm(t_ts_w, ord=1)
+            if e_mag == 0:
+                score_mag = 1
+            elif e_mag > self._eps_m:
+                score_mag = 0
+            else:
+                score_mag = ((self._eps_m - e_mag) / self._eps_m) ** self._k_m
+            if ndigits < 0:
+                return score_mag
+            return round(score_mag, ndigits=ndigits)
+
         def _get_shifted_curve_and_pr(self) -> tuple[np.ndarray, np.ndarray, int, float]:
             ref = self.reference_curve
             comp = self.comparison_curve

@@ -78,11 +78,12 @@ def test_overall_matches_package(package):
     assert r.grade == pr.grade(r.overall)
 
 
-def test_fast_phase_search_is_the_packages_to_the_bit(package):
-    """pedopt's phase search (cross_correlation) against the package's own class: every
-    score, the shift and the correlation equal to the last bit, on curves with shifts
-    either way, noise, a flat stretch, a reversed curve, an uncorrelated one and two
-    warped ones."""
+def test_fast_class_is_the_packages_to_the_bit(package):
+    """pedopt's phase search (cross_correlation) and magnitude DTW (a cached window) against
+    the package's own class: every score, the shift and the correlation equal to the last
+    bit, on curves with shifts either way, noise, a flat stretch, a reversed curve, an
+    uncorrelated one and two warped ones."""
+    pr._sakoe_chiba_window.cache_clear()
     rng = np.random.default_rng(7)
     g = np.linspace(0.0, L, pr.DEFAULT_N_POINTS)
     ref = moment(g)
@@ -106,6 +107,10 @@ def test_fast_phase_search_is_the_packages_to_the_bit(package):
             got = getattr(mine, f"{score}_rating")(ndigits=-1)
             want = getattr(theirs, f"{score}_rating")(ndigits=-1)
             assert got == want or (math.isnan(got) and math.isnan(want)), score
+        assert mine.magnitude_rating() == theirs.magnitude_rating()  # rounded as the package
+    # curves of one length after their shift share a window: it was built once
+    info = pr._sakoe_chiba_window.cache_info()
+    assert info.hits > 0 and info.misses < len(cases)
 
 
 @pytest.mark.parametrize("n", [2, 3, 17, 500])
