@@ -63,3 +63,4 @@ nav:
       - Where the time goes: notes/where-the-time-goes.md
       - Input checking: notes/input-checking.md
       - Numerics versions: notes/numerics-versions.md
+      - Outside the kernel: notes/outside-the-kernel.md

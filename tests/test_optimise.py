@@ -492,6 +492,25 @@ def test_the_checkpoint_leaves_out_the_doe_sampling_and_a_resume_rebuilds_it(
     pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
 
 
+def test_the_doe_state_is_written_while_it_changes_only(tmp_path, quick, monkeypatch):
+    """doe_state.json is written at every DOE batch, then left as it is through NSGA-II."""
+    real = driver.atomic_write_files
+    saves = []
+
+    def remember(files):
+        saves.append(sorted(Path(p).name for p in files))
+        return real(files)
+
+    monkeypatch.setattr(driver, "atomic_write_files", remember)
+    out = tmp_path / "run"
+    _stopped_at_generation(out, quick, monkeypatch, 2)
+    with_doe = [i for i, names in enumerate(saves) if "doe_state.json" in names]
+    # the quick DOE: 24 designs, then two batches of 8; then the stage change and 2 generations
+    assert with_doe == [0, 1, 2] and len(saves) == 6
+    state = json.loads((out / "checkpoint" / "doe_state.json").read_text())
+    assert len(state["X"]) == 40
+
+
 def test_sigterm_as_ctrl_c_raises_keyboard_interrupt_and_restores_the_handler():
     """What `pedopt uncertainty` runs its analysis under: SIGTERM raises KeyboardInterrupt
     (which the command turns into its resume line), and the handler before is back after."""

@@ -166,6 +166,7 @@ class Run:
         self.timings = {"doe_s": 0.0, "nsga2_s": 0.0, "io_s": 0.0}
         self.doe_state: DOEState | None = None
         self._doe_bytes: tuple[tuple[Any, ...], bytes] | None = None
+        self._doe_on_disk: bytes | None = None  # doe_state.json as this session last wrote it
         # the evaluation rows already in the checkpoint, one file per save: [name, start, stop]
         self._chunks: list[list[Any]] = []
         # every evaluation's objectives and their front, grown at each generation
@@ -281,8 +282,11 @@ class Run:
         t0 = time.perf_counter()
         chunks = len(self._chunks)
         files = self._evaluation_files()
-        if self.doe_state is not None:
-            files[self.ckpt / "doe_state.json"] = self._doe_json()
+        doe = self._doe_json() if self.doe_state is not None else None
+        # unchanged all through NSGA-II: the file already holds these bytes, and writing and
+        # syncing its ~270 kB again at every generation bought nothing
+        if doe is not None and doe != self._doe_on_disk:
+            files[self.ckpt / "doe_state.json"] = doe
         if self.algorithm is not None:
             files[self.ckpt / "algorithm.pkl"] = self._algorithm_bytes()
         files[self.ckpt / "state.json"] = _json_bytes(
@@ -303,6 +307,7 @@ class Run:
             raise
         finally:
             self.interrupts.writing = False
+        self._doe_on_disk = doe
         self._checkpointed = self._state_in_words()
         self.timings["io_s"] += time.perf_counter() - t0
 
