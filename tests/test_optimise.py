@@ -20,6 +20,7 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 import pytest
+from pymoo.core.population import Population
 
 from pedopt import cli
 from pedopt import io as pedopt_io
@@ -466,6 +467,48 @@ def test_a_checkpoint_of_the_earlier_format_resumes(tmp_path, quick, reference_r
     assert resumed.resume_point().startswith("resuming at generation 2 (")
     execute(resumed)
     pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
+
+
+def test_the_checkpoint_leaves_out_the_doe_sampling_and_a_resume_rebuilds_it(
+    tmp_path, quick, reference_run, monkeypatch
+):
+    """algorithm.pkl holds no initial sampling (doe_state.json has those designs); a resume
+    rebuilds it from them, and a checkpoint that still holds it resumes as before."""
+    out = tmp_path / "run"
+    _stopped_at_generation(out, quick, monkeypatch, 2)
+    ckpt = out / "checkpoint"
+    assert pickle.loads((ckpt / "algorithm.pkl").read_bytes()).initialization.sampling is None
+    resumed = start_run("thigh", quick, resume=out, progress=driver.Progress(False))
+    sampling = resumed.algorithm.initialization.sampling
+    np.testing.assert_array_equal(sampling.get("X"), resumed.doe_state.X)
+    # the earlier format held a sampling: it is kept as it was (three rows here, to tell it
+    # from a rebuilt one), and pymoo never reads it again
+    full = pickle.loads((ckpt / "algorithm.pkl").read_bytes())
+    full.initialization.sampling = Population.new("X", resumed.doe_state.X[:3])
+    (ckpt / "algorithm.pkl").write_bytes(pickle.dumps(full))
+    old = start_run("thigh", quick, resume=out, progress=driver.Progress(False))
+    assert len(old.algorithm.initialization.sampling) == 3
+    execute(old)
+    pd.testing.assert_frame_equal(_front(out), _front(reference_run.run_dir))
+
+
+def test_the_doe_state_is_written_while_it_changes_only(tmp_path, quick, monkeypatch):
+    """doe_state.json is written at every DOE batch, then left as it is through NSGA-II."""
+    real = driver.atomic_write_files
+    saves = []
+
+    def remember(files):
+        saves.append(sorted(Path(p).name for p in files))
+        return real(files)
+
+    monkeypatch.setattr(driver, "atomic_write_files", remember)
+    out = tmp_path / "run"
+    _stopped_at_generation(out, quick, monkeypatch, 2)
+    with_doe = [i for i, names in enumerate(saves) if "doe_state.json" in names]
+    # the quick DOE: 24 designs, then two batches of 8; then the stage change and 2 generations
+    assert with_doe == [0, 1, 2] and len(saves) == 6
+    state = json.loads((out / "checkpoint" / "doe_state.json").read_text())
+    assert len(state["X"]) == 40
 
 
 def test_sigterm_as_ctrl_c_raises_keyboard_interrupt_and_restores_the_handler():
