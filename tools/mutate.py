@@ -631,6 +631,47 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         "the specimen's band taken from its mean instead of its peak",
     ),
+    # ---- issue 24: the second-order step (numerics version 3) and dt = "auto"
+    Mutation(
+        "leapfrog_velocity_lagged",
+        "pedopt/sim/kernel.py",
+        "                ve[j, w] = v[j, w] + half * acc[j, w]\n",
+        "                ve[j, w] = v[j, w]\n",
+        ("tests/test_simulator.py::test_numba_equals_numpy[leg_default_stop]",),
+        "the compiled step's forces see the half step's velocity (first order again)",
+    ),
+    Mutation(
+        "implicit_damping_dropped",
+        "pedopt/sim/kernel_chain.py",
+        "            hc = h * ct[k, w]\n",
+        "            hc = 0.0 * ct[k, w]\n",
+        ("tests/test_simulator.py::test_numba_equals_numpy[four_point]",),
+        "the joints' damping explicit again in the compiled step (unstable on light sections)",
+    ),
+    Mutation(
+        "damping_midpoint_missing",
+        "pedopt/sim/kernel_chain.py",
+        "            dm[k, w] += ct[k, w] * h * (acc[3 + k, w] - acc[2 + k, w])\n",
+        "            dm[k, w] += 0.0\n",
+        ("tests/test_simulator.py::test_numba_equals_numpy[leg_default_stop]",),
+        "the recorded damping torque is the half step's, not the implicit midpoint's",
+    ),
+    Mutation(
+        "numpy_velocity_lagged",
+        "pedopt/sim/numpy_engine.py",
+        "    v = v_half if acc_prev is None else v_half + h * acc_prev\n",
+        "    v = v_half\n",
+        ("tests/test_model_spec.py::test_page_equations_reproduce_the_simulation",),
+        "the reference engine's forces see the half step's velocity, against the spec",
+    ),
+    Mutation(
+        "auto_step_ignores_speed",
+        "pedopt/sim/simulate.py",
+        "        np.ceil(max_speed_m_s * interval_s / AUTO_TRAVEL_PER_STEP_M - 1e-9),\n",
+        "        1.0,\n",
+        ("tests/test_auto_step.py",),
+        'dt = "auto" ignores the impactor\'s speed (50 um a step not kept at 5 m/s)',
+    ),
 )
 
 
