@@ -202,6 +202,7 @@ def test_previous_options_are_its_own_step_at_whole_samples():
     assert same.output_interval == pytest.approx(1e-4)
 
 
+@pytest.mark.slow  # compiles the frozen kernel (35-45 s); make bench runs it anyway
 def test_previous_kernel_runs_a_problem_at_its_own_step():
     study = load_study("thigh")
     rig = study.rigs["thigh_mid_span"]
