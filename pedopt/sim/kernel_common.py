@@ -45,9 +45,7 @@ def _plain(func):
 if numba is not None:
     # numpy error model: a division by zero gives inf/NaN (caught by the divergence
     # checks) instead of a per-division Python exception check
-    # fastmath "contract" only: LLVM may fuse a multiply and an add into one FMA (one
-    # rounding instead of two); no reassociation, no finite-math or reciprocal licence
-    _options = dict(cache=True, error_model="numpy", fastmath={"contract"})
+    _options = dict(cache=True, error_model="numpy")
     # entry points, called from Python; the block releases the GIL for the thread pool
     _entry = numba.njit(**_options)
     _entry_nogil = numba.njit(**_options, nogil=True)
@@ -55,11 +53,7 @@ if numba is not None:
     _jit = numba.njit(**_options, no_cpython_wrapper=True, no_cfunc_wrapper=True)
     # a piece of the step, pasted into the block by numba (never compiled on its own)
     _inline = numba.njit(
-        error_model="numpy",
-        fastmath={"contract"},
-        inline="always",
-        no_cpython_wrapper=True,
-        no_cfunc_wrapper=True,
+        error_model="numpy", inline="always", no_cpython_wrapper=True, no_cfunc_wrapper=True
     )
 else:  # pragma: no cover - exercised only on broken installs
     _entry = _entry_nogil = _jit = _inline = _plain
