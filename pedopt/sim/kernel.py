@@ -266,7 +266,6 @@ def _record(
 
 @_entry_nogil
 def _block(
-    order,
     i0,
     nl,
     nw,
@@ -331,7 +330,7 @@ def _block(
     status,
     stop_out,
 ):
-    """Designs order[i0] .. order[i0 + nl - 1] in the nw lanes of one block, to their ends.
+    """Designs i0 .. i0 + nl - 1 in the nw lanes of one block, to their ends.
 
     Loops run over the lanes innermost, on arrays with the lane last, so LLVM
     vectorises most of them; every lane's arithmetic is the reference's, in order.
@@ -362,7 +361,7 @@ def _block(
     di = np.empty(W, dtype=np.int64)
     active = np.zeros(W, dtype=np.bool_)
     for w in range(W):
-        di[w] = order[i0 + w] if w < nl else order[i0]
+        di[w] = i0 + w if w < nl else i0
         active[w] = w < nl
     # each lane's design data, lane last
     lane_ram0 = np.empty(W)
@@ -781,27 +780,6 @@ def _array(a, dtype=np.float64) -> np.ndarray:
     return np.require(a, dtype=dtype, requirements=["C", "W"])
 
 
-def _skin_stiffness(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Each design's skin work per area up to the penetration where the batch's tables
-    stop differing in shape (their shortest last-but-one point): the stiffer, the more.
-
-    The tables are piecewise linear from (0, 0) through (xs[i, k], ys[i, k]), as
-    :func:`pedopt.sim.forces.pwl` reads them.
-    """
-    x_ref = xs[:, -2].min() if xs.shape[1] > 1 else xs[:, -1].min()
-    x0 = np.zeros(xs.shape[0])
-    y0 = np.zeros(xs.shape[0])
-    work = np.zeros(xs.shape[0])
-    for k in range(xs.shape[1]):
-        x1, y1 = xs[:, k], ys[:, k]
-        a, b = np.minimum(x0, x_ref), np.minimum(x1, x_ref)
-        slope = (y1 - y0) / np.where(x1 > x0, x1 - x0, 1.0)
-        ya, yb = y0 + slope * (a - x0), y0 + slope * (b - x0)
-        work += 0.5 * (ya + yb) * (b - a)
-        x0, y0 = x1, y1
-    return work
-
-
 def run(p: Problem, res: SimulationResult) -> SimulationResult:
     """Run the compiled engine on a prepared problem, filling ``res`` in place.
 
@@ -906,17 +884,12 @@ def run(p: Problem, res: SimulationResult) -> SimulationResult:
     W = 1 if n == 1 else LANES
     single = (0,) if W == 1 else ()
     n_blocks = -(-n // W)
-    # A block visits the union of its lanes' facet windows, and how far a skin indents
-    # sets how many facets reach a nose: designs of like skin stiffness share blocks.
-    # Lanes are independent and each writes its own design's rows, so every design's
-    # numbers are those of any order.
-    order = _array(np.argsort(_skin_stiffness(p.c_xs, p.c_ys), kind="stable"), np.int64)
 
     def blocks(start: int, stride: int) -> None:
         # the compiled block releases the GIL: threads run their blocks side by side
         for blk in range(start, n_blocks, stride):
             i0 = blk * W
-            _block(order, i0, min(W, n - i0), W, single, tslots, *args, diag, tail, *outs)
+            _block(i0, min(W, n - i0), W, single, tslots, *args, diag, tail, *outs)
 
     threads = max(1, min(numba.get_num_threads(), n_blocks))
     if threads == 1:
