@@ -46,62 +46,14 @@ def _chain_constants(m, inertia, cg_local, link_local):
     return diag, tail
 
 
-# Cephes' sin.c (S. L. Moshier): pi/4 in three parts for the reduction, and the
-# polynomials of sin and cos on [-pi/4, pi/4]; within about an ulp of the C library's
-_PIO4_1 = 7.85398125648498535156e-1
-_PIO4_2 = 3.77489470793079817668e-8
-_PIO4_3 = 2.69515142907905952645e-15
-_FOPI = 1.27323954473516268615  # 4 / pi
-_SIN = (
-    1.58962301576546568060e-10,
-    -2.50507477628578072866e-8,
-    2.75573136213857245213e-6,
-    -1.98412698295895385996e-4,
-    8.33333333332211858878e-3,
-    -1.66666666666666307295e-1,
-)
-_COS = (
-    -1.13585365213876817300e-11,
-    2.08757008419747316778e-9,
-    -2.75573141792967388112e-7,
-    2.48015872888517045348e-5,
-    -1.38888888888730564116e-3,
-    4.16666666666665929218e-2,
-)
-
-
-@_jit
-def _sincos(x):
-    """sin and cos of x with no call and no branch (selects only), so the lane loop
-    that calls it vectorises; the C library's are a call per angle."""
-    ax = abs(x)
-    j = math.floor(ax * _FOPI)
-    j += j - 2.0 * math.floor(0.5 * j)  # even: the octant pair around a multiple of pi/2
-    z = ((ax - j * _PIO4_1) - j * _PIO4_2) - j * _PIO4_3
-    zz = z * z
-    ps = _SIN[0]
-    pc = _COS[0]
-    for k in range(1, 6):
-        ps = ps * zz + _SIN[k]
-        pc = pc * zz + _COS[k]
-    ps = z + z * zz * ps
-    pc = 1.0 - 0.5 * zz + zz * zz * pc
-    octant = j - 8.0 * math.floor(0.125 * j)  # 0, 2, 4 or 6
-    swap = (octant == 2.0) | (octant == 6.0)
-    sine = pc if swap else ps
-    cosine = ps if swap else pc
-    sine = -sine if (octant >= 4.0) != (x < 0.0) else sine
-    cosine = -cosine if (octant == 2.0) | (octant == 4.0) else cosine
-    return sine, cosine
-
-
 @_inline
 def _kinematics(q, v, cs, sn, links, parent, pv, rcg, link_local, cg_local, W):
     """Each body's trig, its parent point and that point's velocity, its CG offset."""
     nb = cs.shape[0]
     for b in range(nb):
         for w in range(W):
-            sn[b, w], cs[b, w] = _sincos(q[2 + b, w])
+            cs[b, w] = math.cos(q[2 + b, w])
+            sn[b, w] = math.sin(q[2 + b, w])
     for w in range(W):
         parent[0, 0, w] = parent[1, 0, w] = q[0, w]
         parent[0, 1, w] = parent[1, 1, w] = q[1, w]
