@@ -5,8 +5,7 @@ into SIMD instructions (a block of one lane vectorises it over the facets instea
 sums in facet order). Only facets that can touch a nose before the bodies move
 :data:`WINDOW_MARGIN` are visited; the window is rebuilt when they have. The facet
 arithmetic is the numpy reference's (:func:`pedopt.sim.forces.contact_normal_force`
-and the contact table through its segments), lane by lane, but for the normal's one
-reciprocal where the reference divides twice.
+and the contact table through its segments), lane by lane.
 """
 
 from __future__ import annotations
@@ -121,11 +120,8 @@ def _facet_pass(
             deepest = fw[F_MAX_PEN * W + w]
             fw[F_MAX_PEN * W + w] = depth if (not skip) & (depth > deepest) else deepest
             on = (not skip) & (pen > 0.0)
-            # one division for the normal's two components (the reference divides twice:
-            # last bits differ, within the accuracy rule)
-            inv_dist = 1.0 / dist
-            nu = du * inv_dist
-            nw = dw * inv_dist
+            nu = du / dist
+            nw = dw / dist
             # forces.contact_elastic_force: the table at max(pen, 0), times the area;
             # the leading zero-width segments of a short table add exactly 0
             x = np.maximum(pen, 0.0)
@@ -244,9 +240,8 @@ def _facet_pass_one(fw, tslots, mode, fpad, chunk, lo, hi, nose, radius, ram_v, 
             pen = radius - dist
             depth = radius + dist if dw <= 0.0 else pen
             on = (not skip) & (pen > 0.0)
-            inv_dist = 1.0 / dist  # as in _facet_pass
-            nu = du * inv_dist
-            nw = dw * inv_dist
+            nu = du / dist
+            nw = dw / dist
             x = np.maximum(pen, 0.0)
             acc = 0.0 * x
             x0 = 0.0 * fw[F_TABLES]
