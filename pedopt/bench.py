@@ -52,9 +52,10 @@ PREVIOUS_DT_S = 1e-5
 """The previous kernel's own step (the default of numerics version 2), whatever the
 current default is."""
 PREVIOUS_KERNEL_ERROR = (
-    "0.03-0.05 % of peak at the shipped configurations' 1.5 m/s and 0.13-0.18 % at 5 m/s "
-    "(RMS against a converged reference, Table 4 design; measured 2026-12-18 by "
-    "tools/accuracy_table.py, tests/data/accuracy_baseline.csv)"
+    "0.03-0.05 % of peak at the shipped configurations' 1.5 m/s on the Table 4 design, and "
+    "over random designs a median of 0.03-0.05 % and a largest of 0.08-0.86 % (RMS against "
+    "converged references; tests/data/accuracy_numerics2.csv, tools/step_sweep.py, "
+    "docs/notes/numerics-versions.md)"
 )
 """The previous kernel's own step error, for reading the difference column."""
 _PREVIOUS_PACKAGE = "pedopt_benchmarks_kernel_v2"  # not a pedopt module: it is not shipped
@@ -779,7 +780,10 @@ def _paragraph(text: str, *, bullet: bool = False) -> list[str]:
 
 def _difference(r: dict[str, Any]) -> str:
     value = r.get("moment_rms_difference_pct_vs_previous")
-    return "-" if value is None else f"{value:.3f} %"
+    if value is None:
+        return "-"
+    median = r.get("moment_rms_difference_pct_vs_previous_median")
+    return f"{value:.3f} %" + ("" if median is None else f" (median {median:.3f} %)")
 
 
 def _simulator_table(rec: dict[str, Any]) -> list[str]:
@@ -939,7 +943,8 @@ def performance_section(rec: dict[str, Any]) -> str:
             "minus the previous kernel's, over the previous kernel's samples (the current "
             "curve interpolated to its deflections where the two sample differently), in % "
             "of the previous kernel's peak absolute moment: the largest over the batch of "
-            f"{top} designs. The previous kernel runs at its own step, so the two need not "
+            f"{top} designs, and their median. The previous kernel runs at its own step, so "
+            "the two need not "
             f"agree to the bit; its own step error is {PREVIOUS_KERNEL_ERROR}, so a "
             "difference of that size is expected and is not by itself an error of either. "
             '"-": not in this record.'

@@ -359,7 +359,8 @@ def test_a_record_without_the_previous_kernel_shows_dashes():
     assert (
         "| >= 3000 /s | yes | - |" in text and "| <= 7 s | **no**: 1.25x the target | - |" in text
     )
-    assert "at its own step" not in text and "under numerics version" in text
+    # the intro names the previous kernel's step only when it ran
+    assert "at its own step of" not in text and "under numerics version" in text
 
 
 def test_performance_block_needs_both_markers(tmp_path):
