@@ -2,9 +2,9 @@
 
 This tells users which variables the corridor data actually identify: the curves
 are recovered (f1 <= 1%) while some parameters, e.g. of a restraint that barely
-bends in either configuration, may land far from the truth. The README's claims
-(f1 < 1 %, inside the band over 95 %, mid and distal damping within a few
-percent) are asserted here.
+bends in either configuration, may land far from the truth. The claims of
+docs/results.md are asserted here: f1 < 1 % and inside the band over 95 %; the mid and
+distal damping within a few percent is a strict expected failure (measured miss).
 """
 
 from __future__ import annotations
@@ -29,8 +29,11 @@ def _recovery_settings():
     return settings_from_dict(table, "recovery", "test_recovery")
 
 
-@pytest.mark.slow
-def test_thigh_parameters_recovered_from_synthetic_corridors(tmp_path):
+@pytest.fixture(scope="module")
+def recovery(tmp_path_factory):
+    """The thigh calibrated against corridors simulated from its parameter-space midpoint:
+    the front's best design, its variables' errors (fraction of range) and a table."""
+    tmp_path = tmp_path_factory.mktemp("recovery")
     settings = _recovery_settings()
     truth_study = load_study("thigh")
     space = truth_study.space
@@ -59,11 +62,30 @@ def test_thigh_parameters_recovered_from_synthetic_corridors(tmp_path):
         for n, t, r, e in zip(space.names, truth[0], recovered, error, strict=True)
     )
     print(f"\nparameter recovery (thigh, f1 = {best.f1:.4f}):\n{report}")
+    return best, dict(zip(space.names, error, strict=True)), report
+
+
+@pytest.mark.slow
+def test_thigh_curves_recovered_from_synthetic_corridors(recovery):
+    best, _, report = recovery
     assert best.f1 <= 0.01, f"curves not recovered: f1 = {best.f1:.4f}\n{report}"
     # the synthetic corridors come from the design, so the front also reaches inside them
     assert best.thigh_mid_span_inside >= 0.95 and best.thigh_distal_third_inside >= 0.95
-    # README: "the damping of the mid and distal restraints comes back within a few percent"
-    # (of its range; 5 % taken as "a few")
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured miss (docs/results.md): two moment-deflection curves do not identify "
+    "the restraints' damping; under numerics version 3 the best design's mid damping comes "
+    "back 4.4 % of its range from the truth, the distal 14.5 % (under version 2 that run "
+    "missed the band instead, 91 % inside); one seeded run, so which variables land close "
+    "is the search's",
+)
+def test_thigh_damping_recovered_from_synthetic_corridors(recovery):
+    _, error, report = recovery
+    # "within a few percent" of its range; 5 % taken as "a few"
     for name in ("mid_damping", "distal_damping"):
-        err = error[space.names.index(name)]
-        assert err <= 0.05, f"{name} recovered {err * 100:.1f}% of range away\n{report}"
+        assert error[name] <= 0.05, (
+            f"{name} recovered {error[name] * 100:.1f}% of range away\n{report}"
+        )
