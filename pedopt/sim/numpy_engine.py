@@ -331,11 +331,10 @@ def evaluate(
     gen = generalised(p, ps, body_force, body_torque)
     gen[:, 2:-1] += total
     gen[:, 3:] -= total
-    acc = np.linalg.solve(mm + h * damping_matrix(p, rate), gen[..., None])[..., 0]
+    slope = forces.damping_slope(rate, p.damping, p.rate_limit, p.options.rate_exponent)
+    acc = np.linalg.solve(mm + h * damping_matrix(slope), gen[..., None])[..., 0]
     # the damping at the step's time: D(rate) + D'(rate) h (the rate's acceleration)
-    damping = damping + forces.damping_slope(
-        rate, p.damping, p.rate_limit, p.options.rate_exponent
-    ) * h * (acc[:, 3:] - acc[:, 2:-1])
+    damping = damping + slope * h * (acc[:, 3:] - acc[:, 2:-1])
     phi_dot = v[:, 3:] - v[:, 2:-1]
     arm = np.abs(rig.nose_u[[0, -1]][None, :] - support["axle"][..., 0])
     cg_w = ps.parent[..., 1] + rcg[..., 1]
@@ -357,9 +356,9 @@ def evaluate(
     }
 
 
-def damping_matrix(p: Problem, rate: np.ndarray) -> np.ndarray:
-    """(N, 2 + B, 2 + B): the joints' damping slopes on their two angle coordinates."""
-    slope = forces.damping_slope(rate, p.damping, p.rate_limit, p.options.rate_exponent)
+def damping_matrix(slope: np.ndarray) -> np.ndarray:
+    """(N, 2 + B, 2 + B): the joints' (N, B - 1) damping slopes on their two angle
+    coordinates."""
     n, nj = slope.shape
     out = np.zeros((n, nj + 3, nj + 3))
     for k in range(nj):
